@@ -1,0 +1,5 @@
+import sys
+
+from stviz.cli import main
+
+sys.exit(main())

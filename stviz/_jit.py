@@ -1,0 +1,34 @@
+"""Optional JIT compilation of the hot numeric functions.
+
+The physics and control laws are written as plain scalar float code so that the
+same source runs interpreted (``STVIZ_JIT=0`` or numba missing) and compiled by
+numba. One source, two speeds: the interpreted path is the readable reference,
+the compiled one is what users run.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+_ENABLED = os.environ.get("STVIZ_JIT", "1") not in ("0", "false", "no")
+
+try:  # numba is a declared dependency, but the core must still work without it
+    if not _ENABLED:
+        raise ImportError
+    import numba as _numba
+except ImportError:  # pragma: no cover - exercised with STVIZ_JIT=0
+    _numba = None
+
+
+JIT_ACTIVE = _numba is not None
+
+
+def njit(func: F) -> F:
+    """Compile ``func`` with numba (cached, no Python fallback) when available."""
+    if _numba is None:
+        return func
+    return _numba.njit(cache=True, fastmath=False, nogil=True)(func)  # type: ignore[no-any-return]

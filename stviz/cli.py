@@ -1,0 +1,138 @@
+"""Command line: ``stviz presets``, ``stviz run`` (and the commands of later issues).
+
+Exit status: 0 ok, 1 a run diverged (its outputs are still written), 2 bad input.
+Every user error is one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from stviz import __version__
+from stviz.errors import UserError
+
+EXIT_OK, EXIT_DIVERGED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(UserError):
+    """Bad command-line input: printed as one line, exit status 2."""
+
+
+def _nonneg_seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not math.isfinite(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return v
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="stviz", description="Super-twisting quadrotor trajectory-tracking laboratory.")
+    p.add_argument("--version", action="version", version=f"stviz {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    sub.add_parser("presets", help="list the built-in presets")
+
+    run = sub.add_parser("run", help="run headless and print a summary table")
+    run.add_argument(
+        "--preset",
+        default="paper-sim",
+        metavar="NAME|FILE.toml",
+        help="built-in preset name or a TOML file (default: paper-sim)",
+    )
+    run.add_argument(
+        "--controller",
+        default="super-twisting",
+        metavar="NAME|all",
+        help="pd, super-twisting, smc-sign, smc-tanh, a comma list, or all (default: super-twisting)",
+    )
+    run.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a preset field, e.g. --set vehicle.mass=1.2 (repeatable)",
+    )
+    run.add_argument(
+        "--metrics-from",
+        type=_nonneg_seconds,
+        default=0.0,
+        metavar="SECONDS",
+        help="compute metrics from this time on (default: 0)",
+    )
+    run.add_argument("--out", type=Path, metavar="DIR", help="write trace.csv and summary.json here")
+    run.add_argument("--plot", action="store_true", help="also write PNG figures (needs matplotlib)")
+    return p
+
+
+def cmd_presets(args: argparse.Namespace) -> int:
+    from stviz.presets import describe_presets
+
+    rows = describe_presets()
+    width = max(len(n) for n, _ in rows)
+    for name, desc in rows:
+        print(f"{name:<{width}}  {desc}")
+    return EXIT_OK
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from stviz.presets import load_preset
+    from stviz.results import controller_names, format_table, run_many, write_outputs
+
+    preset = load_preset(args.preset, args.overrides)
+    try:
+        names = controller_names(args.controller)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    if args.metrics_from >= preset.sim.duration:
+        raise UsageError(
+            f"--metrics-from: {args.metrics_from:g} s is not before the end of the run ({preset.sim.duration:g} s)"
+        )
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out: {args.out} exists and is not a directory")
+    results = run_many(preset, names, args.metrics_from)
+    print(format_table(results, args.metrics_from))
+    if args.out is not None:
+        write_outputs(results, args.out, combined=len(names) > 1 or args.controller == "all")
+        print(f"wrote {args.out}/")
+    if args.plot:
+        from stviz.plots import write_figures
+
+        written = write_figures(results, args.out or Path("."))
+        print(f"wrote {len(written)} figures under {args.out or Path('.')}/")
+    for r in results:
+        if r.sim.divergence is not None:
+            print(f"stviz: {r.controller} {r.sim.divergence.describe()}", file=sys.stderr)
+    return EXIT_DIVERGED if any(r.sim.divergence for r in results) else EXIT_OK
+
+
+COMMANDS = {"presets": cmd_presets, "run": cmd_run}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except UserError as err:
+        print(f"stviz: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("stviz: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

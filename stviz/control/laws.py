@@ -1,0 +1,151 @@
+"""Control laws as scalar functions (DESIGN §4), shared by every controller.
+
+Written as plain float code so the same source runs interpreted and compiled.
+
+Axis conventions (see ``stviz.model``): in ENU/FLU at yaw 0, the horizontal
+accelerations are ``x'' = +g tan(theta)`` and ``y'' ~ -g tan(phi)``. Each
+horizontal axis therefore has a sign ``sigma`` (+1 for x with pitch, -1 for y
+with roll) and an input gain ``kappa = sigma g / I`` (eq 21's kappa_t, with
+the sign the frame implies). The paper's x-axis minus sign (eq 15, 47) is the
+same thing seen through its transposed rotation matrix.
+"""
+
+from __future__ import annotations
+
+import math
+
+from stviz._jit import njit
+
+SIGMA_X = 1.0  #: x'' = +g tan(theta)
+SIGMA_Y = -1.0  #: y'' ~ -g tan(phi)
+
+
+@njit
+def sgn(s: float) -> float:
+    """sign(s) with sign(0) = 0."""
+    if s > 0.0:
+        return 1.0
+    if s < 0.0:
+        return -1.0
+    return 0.0
+
+
+@njit
+def axis_errors(
+    sigma: float,
+    g: float,
+    pos: float,
+    vel: float,
+    angle: float,
+    angle_rate: float,
+    r: float,
+    rd: float,
+    rdd: float,
+    rddd: float,
+) -> tuple[float, float, float, float]:
+    """Tracking errors e1..e4 of one horizontal axis, the consistent form of eq 26/49.
+
+    ``e3 = sigma g tan(a) - r''`` and ``e4 = sigma g a' sec^2(a) - r'''`` are the
+    acceleration and jerk errors implied by the attitude (the paper writes
+    ``phi - y_d'`` and ``phi'``, dropping g and mistyping the derivative order).
+    Units: m, m/s, m/s^2, m/s^3.
+    """
+    t = math.tan(angle)
+    e1 = pos - r
+    e2 = vel - rd
+    e3 = sigma * g * t - rdd
+    e4 = sigma * g * angle_rate * (1.0 + t * t) - rddd
+    return e1, e2, e3, e4
+
+
+@njit
+def sliding_variable(e1: float, e2: float, e3: float, e4: float, k1: float, k2: float, k3: float) -> float:
+    """Eq 30: s = k1 e1 + k2 e2 + k3 e3 + e4 (m/s^3)."""
+    return k1 * e1 + k2 * e2 + k3 * e3 + e4
+
+
+@njit
+def equivalent_term(e2: float, e3: float, e4: float, k1: float, k2: float, k3: float) -> float:
+    """k1 e2 + k2 e3 + k3 e4: the part of s' the control cancels (eq 31, 33)."""
+    return k1 * e2 + k2 * e3 + k3 * e4
+
+
+@njit
+def super_twisting(s: float, g1: float, g2: float, integral: float, period: float) -> tuple[float, float]:
+    """Eq 34: nu = -g1 |s|^(1/2) sign(s) + w, with w = -g2 * integral of sign(s).
+
+    ``integral`` is w before this sample; returns (nu, w after one period).
+    The integral is the controller's state, reset with the controller.
+    """
+    nu = -g1 * math.sqrt(abs(s)) * sgn(s) + integral
+    return nu, integral - g2 * sgn(s) * period
+
+
+@njit
+def first_order_smc(s: float, gain: float, eps: float) -> float:
+    """First-order sliding-mode term: -K sign(s) (eps <= 0) or -K tanh(s/eps)."""
+    if eps <= 0.0:
+        return -gain * sgn(s)
+    return -gain * math.tanh(s / eps)
+
+
+@njit
+def altitude_thrust(
+    mass: float,
+    g: float,
+    z: float,
+    vz: float,
+    z_ref: float,
+    kp: float,
+    kd: float,
+    roll: float,
+    pitch: float,
+) -> float:
+    """Eq 11-12: u = m (c1 + g) / (cos(phi) cos(theta)), c1 = -kd z' - kp (z - z_d). N.
+
+    The tilt compensation is guarded: below cos(phi)cos(theta) = 0.5 (60 deg) it is
+    held there instead of dividing by a vanishing number.
+    """
+    c1 = -kd * vz - kp * (z - z_ref)
+    tilt = max(0.5, math.cos(roll) * math.cos(pitch))
+    return max(0.0, mass * (c1 + g) / tilt)
+
+
+@njit
+def wrap_angle(a: float) -> float:
+    """Angle wrapped to (-pi, pi]."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+@njit
+def yaw_torque(a1: float, a2: float, yaw: float, yaw_rate: float, yaw_ref: float) -> float:
+    """Eq 14: tau_psi = -a1 psi' - a2 (psi - psi_d), N m (error wrapped)."""
+    return -a1 * yaw_rate - a2 * wrap_angle(yaw - yaw_ref)
+
+
+@njit
+def pd_axis(
+    sigma: float,
+    g: float,
+    inertia: float,
+    e1: float,
+    e2: float,
+    rdd: float,
+    angle: float,
+    angle_rate: float,
+    kp: float,
+    kd: float,
+    att_kp: float,
+    att_kd: float,
+    max_tilt: float,
+) -> float:
+    """Cascade PD for one horizontal axis: position PD -> tilt -> attitude PD torque (N m).
+
+    Position loop: a = r'' - kp e1 - kd e2 (with the reference's acceleration as
+    feed-forward, as any practical PD tracker has); tilt = atan(a / (sigma g)),
+    limited to ``max_tilt`` rad; attitude loop: tau = I (att_kp (tilt - a) - att_kd a').
+    """
+    acc = rdd - kp * e1 - kd * e2
+    tilt = math.atan(acc / (sigma * g))
+    tilt = min(max_tilt, max(-max_tilt, tilt))
+    return inertia * (att_kp * (tilt - angle) - att_kd * angle_rate)

@@ -1,0 +1,170 @@
+"""Disturbances (DESIGN §5): matched torque disturbance and wind velocity models.
+
+Both are sampled once per control period into arrays, from a seeded
+``numpy.random.Generator``: one seed gives one realisation, shared by every
+controller compared on it. Between samples the plant sees them vary linearly
+(see ``stviz.model.integrate``).
+
+Wind is ``L * shape(t)``: the seeded shape does not depend on the amplitude L,
+so changing L live rescales the same gusts instead of drawing new ones.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import signal
+
+from stviz.fields import param
+
+WIND_MODELS = ("none", "constant", "sinusoid", "gust", "dryden")
+
+
+@dataclass(frozen=True)
+class WindSpec:
+    """Wind velocity model.
+
+    ``speed`` is the paper's L (m/s): the constant speed, the sinusoid's
+    amplitude, the gusts' peak, or Dryden's mean wind (turbulence sigma =
+    ``turbulence * speed``). ``direction_deg`` is where the wind blows *towards*,
+    counter-clockwise from +x (east).
+    """
+
+    model: str = param("none", "", "wind velocity model", choices=WIND_MODELS)
+    speed: float = param(0.0, "m/s", "wind amplitude L (the paper's L)", ge=0.0, le=50.0)
+    direction_deg: float = param(0.0, "deg", "direction the wind blows towards, from +x", ge=-360.0, le=360.0)
+    period: float = param(10.0, "s", "sinusoid period", gt=0.0, le=1e4)
+    gust_start: float = param(5.0, "s", "time of the first gust", ge=0.0, le=1e5)
+    gust_duration: float = param(3.0, "s", "length of one 1-cosine gust", gt=0.0, le=1e4)
+    gust_interval: float = param(10.0, "s", "gust repeat interval", gt=0.0, le=1e5)
+    turbulence: float = param(0.3, "", "Dryden sigma as a fraction of the mean speed", ge=0.0, le=5.0)
+    length_scale: float = param(
+        200.0, "m", "Dryden horizontal length scale (vertical: a quarter)", gt=0.0, le=1e5
+    )
+
+
+@dataclass(frozen=True)
+class MatchedSpec:
+    """Matched torque disturbance on roll and pitch (eq 23's gamma_ext).
+
+    roll: ``bias + amplitude sin(w t)``, pitch: ``bias + amplitude cos(w t)``.
+    Its effect on the sliding variable's derivative is ``kappa * tau``; super-twisting
+    rejects it when ``g2`` exceeds the bound on that term's rate, ``|kappa| amplitude w``.
+    """
+
+    amplitude: float = param(0.0, "N m", "sinusoidal torque amplitude", ge=0.0, le=100.0)
+    frequency: float = param(0.5, "rad/s", "sinusoid angular frequency", ge=0.0, le=1e3)
+    bias: float = param(0.0, "N m", "constant torque offset", ge=-100.0, le=100.0)
+
+    def bound(self) -> float:
+        """Largest |tau| on one axis (N m)."""
+        return abs(self.bias) + abs(self.amplitude)
+
+    def rate_bound(self) -> float:
+        """Largest |d tau / dt| on one axis (N m / s)."""
+        return abs(self.amplitude * self.frequency)
+
+
+def sample_times(duration: float, period: float) -> NDArray[np.float64]:
+    """Control instants k T for k = 0..K covering ``duration`` (s), plus one for interpolation."""
+    n = int(math.ceil(duration / period - 1e-9)) + 2
+    return np.arange(n) * period
+
+
+def wind_shape(spec: WindSpec, times: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
+    """Unit-amplitude wind (n, 3): multiply by ``spec.speed`` for m/s.
+
+    The generator is always advanced the same way for a given model, so the
+    realisation depends only on the seed and the model, not on the amplitude.
+    """
+    n = times.size
+    d = math.radians(spec.direction_deg)
+    along = np.array([math.cos(d), math.sin(d), 0.0])
+    if spec.model == "none":
+        return np.zeros((n, 3))
+    if spec.model == "constant":
+        return np.tile(along, (n, 1))
+    if spec.model == "sinusoid":
+        return np.sin(2.0 * math.pi * times / spec.period)[:, None] * along
+    if spec.model == "gust":
+        tau = (times - spec.gust_start) % spec.gust_interval
+        active = (times >= spec.gust_start) & (tau <= spec.gust_duration)
+        g = np.where(active, 0.5 * (1.0 - np.cos(2.0 * math.pi * tau / spec.gust_duration)), 0.0)
+        return g[:, None] * along
+    if spec.model == "dryden":
+        dt = float(times[1] - times[0]) if n > 1 else 0.01
+        turb = _dryden_unit(n, dt, spec.length_scale, rng)
+        lateral = np.array([-along[1], along[0], 0.0])
+        up = np.array([0.0, 0.0, 1.0])
+        fluct = spec.turbulence * (turb[:, :1] * along + turb[:, 1:2] * lateral + turb[:, 2:3] * up)
+        return along + fluct
+    raise ValueError(f"unknown wind model {spec.model!r}; expected one of {', '.join(WIND_MODELS)}")
+
+
+def _dryden_unit(
+    n: int, dt: float, length_scale: float, rng: np.random.Generator, airspeed: float = 5.0
+) -> NDArray[np.float64]:
+    """Dryden turbulence (n, 3) with unit standard deviation per component.
+
+    MIL-F-8785C shaping filters: first order along the wind, second order with a
+    lead across and vertically; discretised (bilinear) and fed with seeded white
+    noise, scaled so the stationary sigma is exactly 1, and started from a long
+    burn-in so the first sample is already stationary. ``airspeed`` (m/s) sets
+    the frozen-turbulence time scale L/V.
+    """
+    scales = (length_scale, length_scale, length_scale / 4.0)
+    burn = int(10.0 * length_scale / airspeed / dt) + 1
+    out = np.empty((n, 3))
+    for axis, ls in enumerate(scales):
+        tc = ls / airspeed
+        if axis == 0:
+            num, den = [1.0], [tc, 1.0]
+        else:
+            num, den = [math.sqrt(3.0) * tc, 1.0], [tc * tc, 2.0 * tc, 1.0]
+        bd, ad = signal.bilinear(num, den, fs=1.0 / dt)
+        noise = rng.standard_normal(n + burn)
+        y = signal.lfilter(bd, ad, noise)[burn:]
+        # exact stationary sigma of the discrete filter fed with unit white noise
+        impulse = signal.lfilter(bd, ad, np.r_[1.0, np.zeros(burn + n - 1)])
+        out[:, axis] = y / math.sqrt(float(np.sum(impulse**2)))
+    return out
+
+
+def matched_torque(spec: MatchedSpec, times: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Matched torque disturbance (n, 3) N m on body roll, pitch, yaw."""
+    out = np.zeros((times.size, 3))
+    out[:, 0] = spec.bias + spec.amplitude * np.sin(spec.frequency * times)
+    out[:, 1] = spec.bias + spec.amplitude * np.cos(spec.frequency * times)
+    return out
+
+
+@dataclass
+class DisturbanceSeries:
+    """Disturbances sampled at the control instants.
+
+    ``times`` (n,) s; ``wind_unit`` (n, 3) unit-amplitude wind shape;
+    ``wind_speed`` m/s (L, live-adjustable); ``tau`` (n, 3) N m matched torque.
+    """
+
+    times: NDArray[np.float64]
+    wind_unit: NDArray[np.float64]
+    wind_speed: float
+    tau: NDArray[np.float64]
+    period: float
+
+    @classmethod
+    def generate(
+        cls, wind: WindSpec, matched: MatchedSpec, duration: float, period: float, seed: int
+    ) -> DisturbanceSeries:
+        """Draw one realisation for ``duration`` s at control period ``period`` s from ``seed``."""
+        times = sample_times(duration, period)
+        rng = np.random.default_rng(seed)
+        return cls(times, wind_shape(wind, times, rng), wind.speed, matched_torque(matched, times), period)
+
+    def at(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(wind m/s (3,), torque N m (3,)) at control instant k, held past the end."""
+        k = min(k, self.times.size - 1)
+        return self.wind_speed * self.wind_unit[k], self.tau[k]

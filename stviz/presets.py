@@ -1,0 +1,472 @@
+"""Presets: TOML files <-> frozen dataclasses, every field validated.
+
+A preset is parsed as TOML only (never executed), size-limited, and checked
+field by field against the type hints and the bounds in each field's metadata
+(``stviz.fields.param``). Every problem is one line naming the source and the
+dotted key: ``presets/x.toml: vehicle.mass: must be > 0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stviz.analysis import hurwitz
+from stviz.control.gains import (
+    SMC,
+    AltitudeGains,
+    Gains,
+    PDGains,
+    SuperTwisting,
+    YawGains,
+    levant_gains,
+)
+from stviz.disturbance import DisturbanceSeries, MatchedSpec, WindSpec
+from stviz.errors import UserError
+from stviz.fields import meta, param
+from stviz.model import VehicleParams, initial_state
+from stviz.reference import CubicReference
+
+#: a preset larger than this is refused before parsing
+MAX_PRESET_BYTES = 256 * 1024
+
+
+class PresetError(UserError, ValueError):
+    """A preset problem, already phrased as one line: ``source: key: what is wrong``."""
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    dt: float = param(0.001, "s", "RK4 physics step", gt=0.0, le=0.1)
+    control_period: float = param(0.01, "s", "control sample-and-hold period T", gt=0.0, le=1.0)
+    duration: float = param(40.0, "s", "simulated time", gt=0.0, le=86400.0)
+    seed: int = param(1, "", "seed of the wind realisation", ge=0, le=2**63 - 1)
+
+
+@dataclass(frozen=True)
+class InitialSettings:
+    position: tuple[float, float, float] = param(
+        (0.0, 0.0, 2.0), "m", "initial position (x, y, z)", ge=-1e4, le=1e4
+    )
+    velocity: tuple[float, float, float] = param(
+        (0.0, 0.0, 0.0), "m/s", "initial velocity", ge=-100.0, le=100.0
+    )
+    euler_deg: tuple[float, float, float] = param(
+        (0.0, 0.0, 0.0), "deg", "initial roll, pitch, yaw", ge=-180.0, le=180.0
+    )
+    rates: tuple[float, float, float] = param(
+        (0.0, 0.0, 0.0), "rad/s", "initial body rates", ge=-50.0, le=50.0
+    )
+
+
+@dataclass(frozen=True)
+class ReferenceSettings:
+    lengths: tuple[float, float] = param(
+        (15.0, 10.0), "m", "path length per axis H (L_x, L_y)", ge=-1e4, le=1e4
+    )
+    final_time: float = param(35.0, "s", "arrival time t_f", gt=0.0, le=1e5)
+    a2: tuple[float, float] | None = param(
+        None, "m/s^2", "literal t^2 coefficients (x, y), instead of lengths", ge=-1e3, le=1e3
+    )
+    a3: tuple[float, float] | None = param(
+        None, "m/s^3", "literal t^3 coefficients (x, y), instead of lengths", ge=-1e3, le=1e3
+    )
+    altitude: float = param(2.0, "m", "desired altitude z_d", ge=-1e4, le=1e4)
+    yaw_deg: float = param(0.0, "deg", "desired yaw psi_d", ge=-180.0, le=180.0)
+    start: tuple[float, float] = param((0.0, 0.0), "m", "path start (x, y)", ge=-1e4, le=1e4)
+
+    def ignored_fields(self) -> set[str]:
+        """Fields that literal coefficients override (not written back to TOML)."""
+        return {"lengths", "final_time"} if self.a2 is not None else set()
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Everything one run needs. Tables mirror the TOML file's."""
+
+    name: str = param("custom", "", "preset name")
+    description: str = param("", "", "one line shown by `stviz presets`")
+    sim: SimSettings = field(default_factory=SimSettings)
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    initial: InitialSettings = field(default_factory=InitialSettings)
+    reference: ReferenceSettings = field(default_factory=ReferenceSettings)
+    super_twisting: SuperTwisting = field(default_factory=SuperTwisting)
+    smc: SMC = field(default_factory=SMC)
+    pd: PDGains = field(default_factory=PDGains)
+    altitude: AltitudeGains = field(default_factory=AltitudeGains)
+    yaw: YawGains = field(default_factory=YawGains)
+    wind: WindSpec = field(default_factory=WindSpec)
+    matched: MatchedSpec = field(default_factory=MatchedSpec)
+
+    @property
+    def gains(self) -> Gains:
+        return Gains(self.super_twisting, self.smc, self.pd, self.altitude, self.yaw)
+
+    def with_gains(self, gains: Gains) -> Preset:
+        return dataclasses.replace(
+            self,
+            super_twisting=gains.super_twisting,
+            smc=gains.smc,
+            pd=gains.pd,
+            altitude=gains.altitude,
+            yaw=gains.yaw,
+        )
+
+    def build_reference(self) -> CubicReference:
+        r = self.reference
+        yaw = math.radians(r.yaw_deg)
+        if r.a2 is not None and r.a3 is not None:
+            return CubicReference.from_coefficients(r.a2, r.a3, r.altitude, yaw, r.start)
+        return CubicReference.from_lengths(r.lengths, r.final_time, r.altitude, yaw, r.start)
+
+    def build_disturbances(self) -> DisturbanceSeries:
+        s = self.sim
+        return DisturbanceSeries.generate(self.wind, self.matched, s.duration, s.control_period, s.seed)
+
+    def initial_state(self) -> NDArray[np.float64]:
+        i = self.initial
+        euler = np.radians(i.euler_deg)
+        return initial_state(i.position, i.velocity, euler, i.rates, self.vehicle.hover_thrust / 4.0)
+
+
+# --- parsing ------------------------------------------------------------------
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _check_number(value: Any, kind: type, where: str, bounds: Any) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise PresetError(f"{where}: expected a number, got {_show(value)}")
+    if kind is int:
+        if isinstance(value, float):
+            if not value.is_integer():
+                raise PresetError(f"{where}: expected an integer, got {_show(value)}")
+            value = int(value)
+    else:
+        value = float(value)
+    problem = bounds.violation(float(value))
+    if problem:
+        raise PresetError(f"{where}: {problem}, got {_show(value)}")
+    return value
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, (dict, list)):
+        text = json.dumps(value)
+        return text if len(text) < 60 else text[:57] + "..."
+    return repr(value)
+
+
+def _convert(value: Any, hint: Any, where: str, fmeta: dict[str, Any]) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        inner = [a for a in args if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(value, inner[0], where, fmeta)
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, dict):
+            raise PresetError(f"{where}: expected a table, got {_show(value)}")
+        return _build(hint, value, where)  # type: ignore[arg-type]
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise PresetError(f"{where}: expected an array of {len(args)} numbers, got {_show(value)}")
+        if len(value) != len(args):
+            raise PresetError(f"{where}: expected {len(args)} numbers, got {len(value)}")
+        return tuple(
+            _check_number(v, a, f"{where}[{i}]", fmeta["bounds"])
+            for i, (v, a) in enumerate(zip(value, args, strict=False))
+        )
+    if hint is str:
+        if not isinstance(value, str):
+            raise PresetError(f"{where}: expected a string, got {_show(value)}")
+        choices = fmeta["choices"]
+        if choices and value not in choices:
+            raise PresetError(f"{where}: {value!r} is not one of {', '.join(choices)}")
+        if len(value) > 500:
+            raise PresetError(f"{where}: longer than 500 characters")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise PresetError(f"{where}: expected true or false, got {_show(value)}")
+        return value
+    if hint in (float, int):
+        return _check_number(value, hint, where, fmeta["bounds"])
+    raise TypeError(f"unsupported field type {hint!r} at {where}")  # a bug, not user input
+
+
+def _build(cls: type, table: dict[str, Any], prefix: str) -> Any:
+    hints = _hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in table:
+        if key not in fields:
+            known = ", ".join(fields)
+            raise PresetError(f"{_join(prefix, key)}: unknown key (expected one of: {known})")
+    kwargs = {}
+    for name, value in table.items():
+        kwargs[name] = _convert(value, hints[name], _join(prefix, name), meta(fields[name]))
+    if cls.__name__ == "SuperTwistingAxis" and kwargs.get("L") is not None:
+        both = [k for k in ("g1", "g2") if k in table]
+        if both:
+            raise PresetError(
+                f"{_join(prefix, both[0])}: give either L (g1, g2 derived from it) or g1 and g2, not both"
+            )
+    return cls(**kwargs)
+
+
+def _join(prefix: str, key: str) -> str:
+    return f"{prefix}.{key}" if prefix else key
+
+
+def _cross_checks(p: Preset, table: dict[str, Any]) -> None:
+    """Checks that involve more than one field."""
+    for axis in ("x", "y"):
+        st = getattr(p.super_twisting, axis)
+        rep = hurwitz(st.k1, st.k2, st.k3)
+        if not rep.stable:
+            raise PresetError(
+                f"super_twisting.{axis}: k1={st.k1:g}, k2={st.k2:g}, k3={st.k3:g} is not Hurwitz "
+                f"({rep.reason}); the motion on s = 0 would diverge"
+            )
+    ratio = p.sim.control_period / p.sim.dt
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise PresetError("sim.control_period: must be a whole multiple of sim.dt")
+    if p.sim.duration < p.sim.control_period:
+        raise PresetError("sim.duration: must be at least one control period")
+    ref = table.get("reference", {})
+    if (p.reference.a2 is None) != (p.reference.a3 is None):
+        raise PresetError("reference.a2: give both a2 and a3, or neither")
+    if p.reference.a2 is not None:
+        clash = [k for k in ("lengths", "final_time") if k in ref]
+        if clash:
+            raise PresetError(f"reference.{clash[0]}: give lengths and final_time, or a2 and a3, not both")
+    if p.reference.a2 is not None and p.reference.a3 is not None:
+        for i, axis in enumerate("xy"):
+            a2, a3 = p.reference.a2[i], p.reference.a3[i]
+            if a3 != 0.0 and (a2 == 0.0 or -2.0 * a2 / (3.0 * a3) <= 0.0):
+                raise PresetError(
+                    f"reference.a3[{i}]: the {axis} cubic has no stationary point at t > 0 "
+                    "(a2 and a3 need opposite signs)"
+                )
+
+
+def preset_from_dict(table: dict[str, Any], source: str) -> Preset:
+    """Build and validate a preset from a parsed TOML table; errors name ``source``."""
+    try:
+        preset = _build(Preset, table, "")
+        _cross_checks(preset, table)
+    except PresetError as err:
+        raise PresetError(f"{source}: {err}") from None
+    return preset  # type: ignore[no-any-return]
+
+
+def parse_toml(text: str, source: str) -> dict[str, Any]:
+    """TOML text -> table, errors as one line naming ``source``."""
+    if len(text.encode("utf-8", "surrogatepass")) > MAX_PRESET_BYTES:
+        raise PresetError(f"{source}: larger than {MAX_PRESET_BYTES // 1024} KiB; not a preset")
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise PresetError(f"{source}: not valid TOML: {err}") from None
+
+
+def read_preset_file(path: Path) -> dict[str, Any]:
+    """Read a TOML file as a table, refusing huge, binary or non-UTF-8 files with one line."""
+    source = str(path)
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise PresetError(f"{source}: no such file") from None
+    except OSError as err:
+        raise PresetError(f"{source}: cannot read: {err.strerror}") from None
+    if not path.is_file():
+        raise PresetError(f"{source}: not a regular file")
+    if size > MAX_PRESET_BYTES:
+        raise PresetError(
+            f"{source}: {size} bytes is larger than {MAX_PRESET_BYTES // 1024} KiB; not a preset"
+        )
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise PresetError(f"{source}: cannot read: {err.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise PresetError(f"{source}: not UTF-8 text (byte {err.start})") from None
+    return parse_toml(text, source)
+
+
+# --- finding presets ----------------------------------------------------------
+def preset_dirs() -> list[Path]:
+    """Where built-in presets live: inside the installed package, else the source tree."""
+    here = Path(__file__).resolve().parent
+    return [d for d in (here / "presets", here.parent / "presets") if d.is_dir()]
+
+
+@cache
+def builtin_presets() -> dict[str, Path]:
+    """Built-in preset name -> file."""
+    found: dict[str, Path] = {}
+    for d in preset_dirs():
+        for f in sorted(d.glob("*.toml")):
+            found.setdefault(f.stem, f)
+    return found
+
+
+DEFAULT_PRESET = "paper-sim"
+
+
+def resolve(name_or_path: str) -> tuple[dict[str, Any], str]:
+    """A built-in name or a path to a .toml file -> (table, source label)."""
+    builtin = builtin_presets()
+    if name_or_path in builtin:
+        path = builtin[name_or_path]
+        return read_preset_file(path), f"presets/{path.name}"
+    if name_or_path.endswith(".toml") or "/" in name_or_path or Path(name_or_path).exists():
+        return read_preset_file(Path(name_or_path)), name_or_path
+    raise PresetError(
+        f"--preset: unknown preset {name_or_path!r}; built-in presets are {', '.join(builtin)} "
+        "(or give a path to a .toml file)"
+    )
+
+
+def load_preset(name_or_path: str = DEFAULT_PRESET, overrides: list[str] | None = None) -> Preset:
+    """Load a built-in or file preset, apply ``key=value`` overrides, validate."""
+    table, source = resolve(name_or_path)
+    if overrides:
+        table = apply_overrides(table, overrides)
+        source = f"{source} (with --set)"
+    return preset_from_dict(table, source)
+
+
+def apply_overrides(table: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``dotted.key=value`` overrides (value in TOML syntax, bare words as strings)."""
+    out = _deep_copy(table)
+    for item in overrides:
+        if "=" not in item:
+            raise PresetError(f"--set {item!r}: expected key=value, e.g. vehicle.mass=1.2")
+        key, raw = item.split("=", 1)
+        key = key.strip()
+        path = key.split(".")
+        _check_key_path(path, item)
+        value = _parse_value(raw.strip())
+        node = out
+        for part in path[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise PresetError(f"--set {item!r}: {part} is not a table")
+        node[path[-1]] = value
+        # an override of L replaces typed-in g1, g2 and vice versa, instead of clashing
+        if path[0] == "super_twisting" and len(path) == 3:
+            if path[-1] == "L":
+                node.pop("g1", None)
+                node.pop("g2", None)
+            elif path[-1] in ("g1", "g2") and isinstance(node.get("L"), (int, float)):
+                derived = dict(zip(("g1", "g2"), levant_gains(float(node.pop("L"))), strict=False))
+                for g in ("g1", "g2"):
+                    node.setdefault(g, derived[g])
+    return out
+
+
+def _deep_copy(table: dict[str, Any]) -> dict[str, Any]:
+    return {k: (_deep_copy(v) if isinstance(v, dict) else v) for k, v in table.items()}
+
+
+def _check_key_path(path: list[str], item: str) -> None:
+    cls: Any = Preset
+    for i, part in enumerate(path):
+        if not dataclasses.is_dataclass(cls):
+            raise PresetError(f"--set {item!r}: {'.'.join(path[:i])} is a value, not a table")
+        names = [f.name for f in dataclasses.fields(cls)]
+        if part not in names:
+            where = ".".join(path[:i]) or "the preset"
+            raise PresetError(
+                f"--set {item!r}: unknown key {part!r} in {where} (expected one of: {', '.join(names)})"
+            )
+        cls = _hints(cls)[part]
+    if dataclasses.is_dataclass(cls):
+        raise PresetError(f"--set {item!r}: {'.'.join(path)} is a table; set one of its keys")
+
+
+def _parse_value(raw: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw  # bare word, e.g. wind.model=dryden
+
+
+# --- writing ------------------------------------------------------------------
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)  # shortest repr round-trips exactly
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string is a valid TOML basic string
+    if isinstance(v, tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} to TOML")
+
+
+def to_toml(preset: Preset, header: str = "") -> str:
+    """Write a preset as TOML that :func:`load_preset` reads back to an equal preset."""
+    lines = [f"# {line}" for line in header.splitlines()] if header else []
+    scalars, tables = [], []
+    for f in dataclasses.fields(preset):
+        value = getattr(preset, f.name)
+        if dataclasses.is_dataclass(value):
+            tables.append((f.name, value))
+        elif value is not None:
+            scalars.append(f"{f.name} = {_toml_value(value)}")
+    lines += scalars
+    for name, value in tables:
+        _write_table(lines, name, value)
+    return "\n".join(lines) + "\n"
+
+
+def _write_table(lines: list[str], name: str, obj: Any) -> None:
+    own, sub = [], []
+    skip = obj.ignored_fields() if hasattr(obj, "ignored_fields") else set()
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            sub.append((f"{name}.{f.name}", value))
+        elif value is None or f.name in skip:
+            continue
+        else:
+            own.append(f"{f.name} = {_toml_value(value)}")
+    if own:
+        lines += ["", f"[{name}]", *own]
+    for sub_name, value in sub:
+        _write_table(lines, sub_name, value)
+
+
+def describe_presets() -> list[tuple[str, str]]:
+    """(name, one-line description) of every built-in preset; broken ones say so."""
+    out = []
+    for name in builtin_presets():
+        try:
+            out.append((name, load_preset(name).description))
+        except PresetError as err:
+            out.append((name, f"(invalid: {err})"))
+    return out

@@ -1,0 +1,234 @@
+"""The one stepper: ``Simulation.step()`` advances one control period.
+
+The shape follows scipy's ``OdeSolver``: an object with a ``status`` and a
+``step()``, driven by thin loops (``run``, the dashboard, the MAVLink
+publisher). Nothing else in stviz integrates the plant or calls a controller.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stviz.control import Controller, Gains, make_controller
+from stviz.disturbance import DisturbanceSeries, MatchedSpec, WindSpec
+from stviz.model import IP, STATE_SIZE, VehicleParams, euler_from_quat, integrate, mix
+from stviz.presets import Preset
+from stviz.reference import CubicReference
+
+#: a state whose tilt from upright exceeds this has lost control
+MAX_TILT_DEG = 85.0
+#: body rate (rad/s) beyond which the run is taken as blown up
+MAX_RATE = 60.0
+#: tracking error (m) beyond which the run is taken as diverged
+MAX_ERROR = 100.0
+
+TRACE_COLUMNS = (
+    "t",
+    "x", "y", "z",
+    "x_ref", "y_ref", "z_ref",
+    "vx", "vy", "vz",
+    "roll", "pitch", "yaw",
+    "p", "q", "r",
+    "thrust", "tau_x", "tau_y", "tau_z",
+    "s_x", "s_y",
+    "f1", "f2", "f3", "f4",
+    "wind_x", "wind_y", "wind_z",
+    "dist_x", "dist_y",
+)  # fmt: skip
+COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}
+#: units for the CSV header comment and the docs
+TRACE_UNITS = {
+    "t": "s", "x": "m", "y": "m", "z": "m", "x_ref": "m", "y_ref": "m", "z_ref": "m",
+    "vx": "m/s", "vy": "m/s", "vz": "m/s", "roll": "rad", "pitch": "rad", "yaw": "rad",
+    "p": "rad/s", "q": "rad/s", "r": "rad/s", "thrust": "N", "tau_x": "N m",
+    "tau_y": "N m", "tau_z": "N m", "s_x": "m/s^3", "s_y": "m/s^3", "f1": "N", "f2": "N",
+    "f3": "N", "f4": "N", "wind_x": "m/s", "wind_y": "m/s", "wind_z": "m/s",
+    "dist_x": "N m", "dist_y": "N m",
+}  # fmt: skip
+
+
+class Trace:
+    """Samples at the control rate, one row per control step, columns ``TRACE_COLUMNS``.
+
+    Preallocated for ``capacity`` rows; ``data`` is the filled part, (n, len(TRACE_COLUMNS)).
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self._buf = np.full((max(capacity, 1), len(TRACE_COLUMNS)), np.nan)
+        self.n = 0
+
+    def append(self, row: NDArray[np.float64]) -> None:
+        if self.n == self._buf.shape[0]:  # grow only if a caller steps past the planned end
+            self._buf = np.vstack([self._buf, np.full_like(self._buf, np.nan)])
+        self._buf[self.n] = row
+        self.n += 1
+
+    def clear(self) -> None:
+        self.n = 0
+
+    @property
+    def data(self) -> NDArray[np.float64]:
+        return self._buf[: self.n]
+
+    def __getitem__(self, column: str) -> NDArray[np.float64]:
+        return self._buf[: self.n, COL[column]]
+
+
+@dataclass(frozen=True)
+class Divergence:
+    """Why and when a run stopped early."""
+
+    time: float  #: s
+    reason: str
+
+    def describe(self) -> str:
+        return f"diverged at t = {self.time:.2f} s: {self.reason}"
+
+
+RUNNING, FINISHED, DIVERGED = "running", "finished", "diverged"
+
+
+class Simulation:
+    """Plant, reference, disturbances and one controller, stepped one control period at a time.
+
+    Live changes (gains, controller, wind amplitude, disturbances) take effect at
+    the next :meth:`step`; :meth:`reset` returns to the initial state.
+    """
+
+    def __init__(
+        self,
+        preset: Preset,
+        controller: str = "super-twisting",
+        series: DisturbanceSeries | None = None,
+        record: bool = True,
+    ) -> None:
+        self.preset = preset
+        self.params: VehicleParams = preset.vehicle
+        self._p = self.params.as_array()
+        self.period = preset.sim.control_period
+        self.substeps = max(1, int(round(self.period / preset.sim.dt)))
+        self.dt = self.period / self.substeps
+        self.n_steps = int(math.ceil(preset.sim.duration / self.period - 1e-9))
+        self.reference: CubicReference = preset.build_reference()
+        self.series = series if series is not None else preset.build_disturbances()
+        self.gains: Gains = preset.gains
+        self.controller: Controller = make_controller(controller, self.gains, self.params, self.period)
+        self.record = record
+        self.trace = Trace(self.n_steps if record else 1)
+        self.x = np.zeros(STATE_SIZE)
+        self.reset()
+
+    # --- live changes ---------------------------------------------------------
+    def reset(self) -> None:
+        """Back to the preset's initial state, time zero, controller state cleared."""
+        self.x = self.preset.initial_state()
+        self.k = 0
+        self.status = RUNNING
+        self.divergence: Divergence | None = None
+        self.controller.reset()
+        self.trace.clear()
+        self.last_row = np.full(len(TRACE_COLUMNS), np.nan)
+
+    def set_controller(self, name: str) -> None:
+        """Switch controller; its state starts from zero (the plant state is kept)."""
+        self.controller = make_controller(name, self.gains, self.params, self.period)
+
+    def set_gains(self, gains: Gains) -> None:
+        """New gains for the running controller (its integral state is kept)."""
+        self.gains = gains
+        self.controller.set_gains(gains)
+
+    def set_wind_speed(self, speed: float) -> None:
+        """Rescale the same wind realisation to amplitude L (m/s)."""
+        self.series.wind_speed = float(speed)
+
+    def set_disturbances(self, wind: WindSpec, matched: MatchedSpec) -> None:
+        """New wind model or matched disturbance (same seed, so the same draw for a model)."""
+        self.preset = replace(self.preset, wind=wind, matched=matched)
+        self.series = self.preset.build_disturbances()
+
+    # --- stepping -------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Simulated time (s) of the current state."""
+        return self.k * self.period
+
+    def step(self) -> str:
+        """Advance one control period: sample, control, mix, integrate, check. Returns status."""
+        if self.status != RUNNING:
+            return self.status
+        t = self.t
+        x = self.x
+        ref = self.reference.sample(t)
+        cmd = self.controller.update(t, x, ref)
+        f_cmd = mix(cmd.thrust, cmd.torque[0], cmd.torque[1], cmd.torque[2], self._p)
+        wind0, tau0 = self.series.at(self.k)
+        wind1, tau1 = self.series.at(self.k + 1)
+        self.last_row = self._row(t, ref.pos, cmd.thrust, cmd.torque, cmd.s, f_cmd, wind0, tau0)
+        if self.record:
+            self.trace.append(self.last_row)
+        integrate(x, f_cmd, self.substeps, self.dt, wind0, wind1, tau0, tau1, self._p)
+        self.k += 1
+        reason = self._check(ref.pos)
+        if reason is not None:
+            self.status = DIVERGED
+            self.divergence = Divergence(self.t, reason)
+        elif self.k >= self.n_steps:
+            self.status = FINISHED
+        return self.status
+
+    def run(self) -> str:
+        """Step until finished or diverged; returns the final status."""
+        while self.step() == RUNNING:
+            pass
+        return self.status
+
+    def _row(
+        self,
+        t: float,
+        ref_pos: NDArray[np.float64],
+        thrust: float,
+        torque: NDArray[np.float64],
+        s: NDArray[np.float64],
+        f_cmd: NDArray[np.float64],
+        wind: NDArray[np.float64],
+        tau: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        x = self.x
+        roll, pitch, yaw = euler_from_quat(x[6], x[7], x[8], x[9])
+        return np.concatenate(
+            (
+                [t],
+                x[0:3],
+                ref_pos,
+                x[3:6],
+                [roll, pitch, yaw],
+                x[10:13],
+                [thrust],
+                torque,
+                s,
+                f_cmd,
+                wind,
+                tau[:2],
+            )
+        )
+
+    def _check(self, ref_pos: NDArray[np.float64]) -> str | None:
+        x = self.x
+        if not np.all(np.isfinite(x)):
+            return "the state became NaN or infinite"
+        cos_tilt = 1.0 - 2.0 * (x[7] ** 2 + x[8] ** 2)
+        if cos_tilt < math.cos(math.radians(MAX_TILT_DEG)):
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
+            return f"tilt {tilt:.0f} deg exceeded {MAX_TILT_DEG:.0f} deg (loss of control)"
+        rate = float(np.max(np.abs(x[10:13])))
+        if rate > MAX_RATE:
+            return f"body rate {rate:.0f} rad/s exceeded {MAX_RATE:.0f} rad/s"
+        err = float(np.linalg.norm(x[IP] - ref_pos))
+        if err > MAX_ERROR:
+            return f"tracking error {err:.0f} m exceeded {MAX_ERROR:.0f} m"
+        return None

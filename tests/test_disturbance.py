@@ -1,0 +1,60 @@
+"""Seeded disturbances: one seed, one realisation; amplitudes scale as stated."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from stviz.disturbance import WIND_MODELS, DisturbanceSeries, MatchedSpec, WindSpec
+
+
+@pytest.mark.parametrize("model", WIND_MODELS)
+def test_same_seed_same_wind_and_amplitude_only_scales(model):
+    spec = WindSpec(model=model, speed=3.0)
+    a = DisturbanceSeries.generate(spec, MatchedSpec(), 60.0, 0.01, seed=5)
+    b = DisturbanceSeries.generate(spec, MatchedSpec(), 60.0, 0.01, seed=5)
+    c = DisturbanceSeries.generate(WindSpec(model=model, speed=6.0), MatchedSpec(), 60.0, 0.01, seed=5)
+    assert np.array_equal(a.wind_unit, b.wind_unit)
+    assert np.array_equal(a.wind_unit, c.wind_unit)
+    assert c.at(123)[0] == pytest.approx(2.0 * a.at(123)[0])
+
+
+def test_different_seed_different_turbulence():
+    spec = WindSpec(model="dryden", speed=3.0)
+    a = DisturbanceSeries.generate(spec, MatchedSpec(), 60.0, 0.01, seed=1)
+    b = DisturbanceSeries.generate(spec, MatchedSpec(), 60.0, 0.01, seed=2)
+    assert not np.allclose(a.wind_unit, b.wind_unit)
+
+
+def test_dryden_has_mean_speed_and_requested_sigma():
+    spec = WindSpec(model="dryden", speed=3.0, direction_deg=90.0, turbulence=0.3, length_scale=20.0)
+    s = DisturbanceSeries.generate(spec, MatchedSpec(), 4000.0, 0.01, seed=11)
+    w = s.wind_speed * s.wind_unit
+    assert w[:, 1].mean() == pytest.approx(3.0, abs=0.1)  # blows towards +y
+    assert abs(w[:, 0].mean()) < 0.1
+    for axis in range(3):
+        assert w[:, axis].std() == pytest.approx(0.9, rel=0.1)
+
+
+def test_gust_is_one_minus_cosine_with_peak_L():
+    spec = WindSpec(model="gust", speed=6.0, gust_start=2.0, gust_duration=2.0, gust_interval=10.0)
+    s = DisturbanceSeries.generate(spec, MatchedSpec(), 30.0, 0.01, seed=0)
+    w = s.wind_speed * s.wind_unit[:, 0]
+    t = s.times
+    assert w[t < 1.99].max() == 0.0
+    assert w[np.argmin(abs(t - 3.0))] == pytest.approx(6.0)  # mid-gust
+    assert w[np.argmin(abs(t - 13.0))] == pytest.approx(6.0)  # next gust
+    assert w[(t > 4.01) & (t < 11.99)].max() == 0.0
+
+
+def test_matched_torque_bounds():
+    spec = MatchedSpec(amplitude=0.05, frequency=0.2, bias=0.01)
+    s = DisturbanceSeries.generate(WindSpec(), spec, 100.0, 0.01, seed=0)
+    assert np.abs(s.tau[:, :2]).max() <= spec.bound() + 1e-12
+    rate = np.abs(np.diff(s.tau[:, :2], axis=0)).max() / 0.01
+    assert rate <= spec.rate_bound() * (1 + 1e-3)
+    assert np.all(s.tau[:, 2] == 0.0)
+    assert s.tau[0, 1] == pytest.approx(0.06)
+    assert math.isclose(spec.rate_bound(), 0.01)

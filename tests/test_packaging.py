@@ -1,0 +1,56 @@
+"""A non-editable install carries the presets and runs from anywhere."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import zipfile
+
+import pytest
+
+from tests.conftest import ROOT
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    out = tmp_path_factory.mktemp("wheel")
+    res = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation", "-w", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    (whl,) = out.glob("stviz-*.whl")
+    return whl
+
+
+def test_wheel_contains_presets_and_entry_point(wheel):
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "stviz/presets/paper-sim.toml" in names
+    assert "stviz/py.typed" in names
+    entry = next(n for n in names if n.endswith("entry_points.txt"))
+    assert "stviz = stviz.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
+
+
+def test_installed_copy_finds_its_presets_away_from_the_source_tree(wheel, tmp_path):
+    target = tmp_path / "site"
+    res = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--no-deps", "--target", str(target), str(wheel)],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    env = {**os.environ, "PYTHONPATH": str(target)}
+    elsewhere = tmp_path / "cwd"
+    elsewhere.mkdir()
+    res = subprocess.run(
+        [sys.executable, "-c", "import stviz.presets as p; print(p.__file__); print(sorted(p.builtin_presets()))"],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=elsewhere,
+    )
+    assert res.returncode == 0, res.stderr
+    assert str(target) in res.stdout.splitlines()[0]
+    assert "paper-sim" in res.stdout and "paper-outdoor" in res.stdout
