@@ -54,9 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument(
         "--controller",
-        default="super-twisting",
+        default=None,
         metavar="NAME|all",
-        help="pd, super-twisting, smc-sign, smc-tanh, a comma list, or all (default: super-twisting)",
+        help="pd, super-twisting, smc-sign, smc-tanh, a comma list, or all "
+        "(default: the preset's own, super-twisting unless it says otherwise)",
     )
     run.add_argument(
         "--set",
@@ -75,7 +76,45 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--out", type=Path, metavar="DIR", help="write trace.csv and summary.json here")
     run.add_argument("--plot", action="store_true", help="also write PNG figures (needs matplotlib)")
+    serve = sub.add_parser("serve", help="start the live dashboard in the browser")
+    serve.add_argument(
+        "--preset",
+        default="paper-sim",
+        metavar="NAME|FILE.toml",
+        help="preset to start with (default: paper-sim)",
+    )
+    serve.add_argument(
+        "--controller", default=None, metavar="NAME", help="controller to fly first (default: the preset's)"
+    )
+    serve.add_argument(
+        "--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1, this machine only)"
+    )
+    serve.add_argument("--port", type=_port, default=8080, help="port (default: 8080)")
     return p
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 < v < 65536:
+        raise argparse.ArgumentTypeError(f"must be 1-65535, got {v}")
+    return v
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from stviz.control import REGISTRY
+
+    if args.controller is not None and args.controller not in REGISTRY:
+        raise UsageError(
+            f"--controller: unknown controller {args.controller!r}; expected one of {', '.join(REGISTRY)}"
+        )
+    try:
+        from stviz.app.dashboard import serve
+    except ImportError as err:
+        raise UserError(f"the dashboard needs viser: pip install viser ({err})") from None
+    return serve(args.preset, args.host, args.port, args.controller)
 
 
 def cmd_presets(args: argparse.Namespace) -> int:
@@ -94,7 +133,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     preset = load_preset(args.preset, args.overrides)
     try:
-        names = controller_names(args.controller)
+        names = controller_names(args.controller or preset.controller)
     except ValueError as err:
         raise UsageError(str(err)) from None
     if args.metrics_from >= preset.sim.duration:
@@ -119,7 +158,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_DIVERGED if any(r.sim.divergence for r in results) else EXIT_OK
 
 
-COMMANDS = {"presets": cmd_presets, "run": cmd_run}
+COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -97,6 +97,12 @@ class Preset:
 
     name: str = param("custom", "", "preset name")
     description: str = param("", "", "one line shown by `stviz presets`")
+    controller: str = param(
+        "super-twisting",
+        "",
+        "controller flown by default",
+        choices=("pd", "super-twisting", "smc-sign", "smc-tanh"),
+    )
     sim: SimSettings = field(default_factory=SimSettings)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     initial: InitialSettings = field(default_factory=InitialSettings)
@@ -232,9 +238,9 @@ def _join(prefix: str, key: str) -> str:
     return f"{prefix}.{key}" if prefix else key
 
 
-def _cross_checks(p: Preset, table: dict[str, Any]) -> None:
+def _cross_checks(p: Preset, table: dict[str, Any], check_hurwitz: bool = True) -> None:
     """Checks that involve more than one field."""
-    for axis in ("x", "y"):
+    for axis in ("x", "y") if check_hurwitz else ():
         st = getattr(p.super_twisting, axis)
         rep = hurwitz(st.k1, st.k2, st.k3)
         if not rep.stable:
@@ -264,11 +270,15 @@ def _cross_checks(p: Preset, table: dict[str, Any]) -> None:
                 )
 
 
-def preset_from_dict(table: dict[str, Any], source: str) -> Preset:
-    """Build and validate a preset from a parsed TOML table; errors name ``source``."""
+def preset_from_dict(table: dict[str, Any], source: str, check_hurwitz: bool = True) -> Preset:
+    """Build and validate a preset from a parsed TOML table; errors name ``source``.
+
+    ``check_hurwitz=False`` lets the dashboard fly unstable surface gains on
+    purpose (to show divergence); files and the command line always check.
+    """
     try:
         preset = _build(Preset, table, "")
-        _cross_checks(preset, table)
+        _cross_checks(preset, table, check_hurwitz)
     except PresetError as err:
         raise PresetError(f"{source}: {err}") from None
     return preset  # type: ignore[no-any-return]
@@ -360,46 +370,76 @@ def apply_overrides(table: dict[str, Any], overrides: list[str]) -> dict[str, An
         if "=" not in item:
             raise PresetError(f"--set {item!r}: expected key=value, e.g. vehicle.mass=1.2")
         key, raw = item.split("=", 1)
-        key = key.strip()
-        path = key.split(".")
-        _check_key_path(path, item)
-        value = _parse_value(raw.strip())
-        node = out
-        for part in path[:-1]:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise PresetError(f"--set {item!r}: {part} is not a table")
-        node[path[-1]] = value
-        # an override of L replaces typed-in g1, g2 and vice versa, instead of clashing
-        if path[0] == "super_twisting" and len(path) == 3:
-            if path[-1] == "L":
-                node.pop("g1", None)
-                node.pop("g2", None)
-            elif path[-1] in ("g1", "g2") and isinstance(node.get("L"), (int, float)):
-                derived = dict(zip(("g1", "g2"), levant_gains(float(node.pop("L"))), strict=False))
-                for g in ("g1", "g2"):
-                    node.setdefault(g, derived[g])
+        _set_path(out, key.strip().split("."), _parse_value(raw.strip()), f"--set {item!r}")
     return out
+
+
+def _set_path(table: dict[str, Any], path: list[str], value: Any, label: str) -> None:
+    """Set ``table[path] = value`` in place after checking the key path against the schema."""
+    _check_key_path(path, label)
+    node = table
+    for part in path[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise PresetError(f"{label}: {part} is not a table")
+    node[path[-1]] = value
+    # setting L replaces typed-in g1, g2 and vice versa, instead of clashing
+    if path[0] == "super_twisting" and len(path) == 3:
+        if path[-1] == "L":
+            node.pop("g1", None)
+            node.pop("g2", None)
+            if value is None:
+                node.pop("L")
+        elif path[-1] in ("g1", "g2") and isinstance(node.get("L"), (int, float)):
+            derived = dict(zip(("g1", "g2"), levant_gains(float(node.pop("L"))), strict=True))
+            for g in ("g1", "g2"):
+                node.setdefault(g, derived[g])
+
+
+def preset_table(preset: Preset) -> dict[str, Any]:
+    """A preset as the TOML table it would be written as."""
+    return tomllib.loads(to_toml(preset))
+
+
+def with_fields(
+    preset: Preset, changes: dict[str, Any], source: str = "dashboard", check_hurwitz: bool = True
+) -> Preset:
+    """A copy of ``preset`` with dotted-key fields changed, validated like a file.
+
+    ``super_twisting.x.L = None`` switches that axis back to typed-in g1, g2
+    (kept at their derived values).
+    """
+    table = preset_table(preset)
+    for key, value in changes.items():
+        path = key.split(".")
+        if path[0] == "super_twisting" and path[-1] == "L" and value is None:
+            axis = getattr(preset.super_twisting, path[1])
+            _set_path(table, [*path[:-1], "g1"], axis.g1, key)
+            _set_path(table, [*path[:-1], "g2"], axis.g2, key)
+            table["super_twisting"][path[1]].pop("L", None)
+            continue
+        _set_path(table, path, value, key)
+    return preset_from_dict(table, source, check_hurwitz)
 
 
 def _deep_copy(table: dict[str, Any]) -> dict[str, Any]:
     return {k: (_deep_copy(v) if isinstance(v, dict) else v) for k, v in table.items()}
 
 
-def _check_key_path(path: list[str], item: str) -> None:
+def _check_key_path(path: list[str], label: str) -> None:
     cls: Any = Preset
     for i, part in enumerate(path):
         if not dataclasses.is_dataclass(cls):
-            raise PresetError(f"--set {item!r}: {'.'.join(path[:i])} is a value, not a table")
+            raise PresetError(f"{label}: {'.'.join(path[:i])} is a value, not a table")
         names = [f.name for f in dataclasses.fields(cls)]
         if part not in names:
             where = ".".join(path[:i]) or "the preset"
             raise PresetError(
-                f"--set {item!r}: unknown key {part!r} in {where} (expected one of: {', '.join(names)})"
+                f"{label}: unknown key {part!r} in {where} (expected one of: {', '.join(names)})"
             )
         cls = _hints(cls)[part]
     if dataclasses.is_dataclass(cls):
-        raise PresetError(f"--set {item!r}: {'.'.join(path)} is a table; set one of its keys")
+        raise PresetError(f"{label}: {'.'.join(path)} is a table; set one of its keys")
 
 
 def _parse_value(raw: str) -> Any:

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stviz.control import Controller, Gains, make_controller
-from stviz.disturbance import DisturbanceSeries, MatchedSpec, WindSpec
+from stviz.disturbance import DisturbanceSeries
 from stviz.model import IP, STATE_SIZE, VehicleParams, euler_from_quat, integrate, mix
 from stviz.presets import Preset
 from stviz.reference import CubicReference
@@ -146,10 +146,10 @@ class Simulation:
         """Rescale the same wind realisation to amplitude L (m/s)."""
         self.series.wind_speed = float(speed)
 
-    def set_disturbances(self, wind: WindSpec, matched: MatchedSpec) -> None:
-        """New wind model or matched disturbance (same seed, so the same draw for a model)."""
-        self.preset = replace(self.preset, wind=wind, matched=matched)
-        self.series = self.preset.build_disturbances()
+    def set_disturbances(self, preset: Preset, series: DisturbanceSeries | None = None) -> None:
+        """Take ``preset``'s wind and matched disturbance (or ``series`` drawn from them) from now on."""
+        self.preset = replace(self.preset, wind=preset.wind, matched=preset.matched)
+        self.series = series if series is not None else self.preset.build_disturbances()
 
     # --- stepping -------------------------------------------------------------
     @property

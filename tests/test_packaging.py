@@ -16,7 +16,17 @@ from tests.conftest import ROOT
 def wheel(tmp_path_factory):
     out = tmp_path_factory.mktemp("wheel")
     res = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "--no-build-isolation", "-w", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            str(ROOT),
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(out),
+        ],
         capture_output=True,
         text=True,
     )
@@ -28,6 +38,7 @@ def wheel(tmp_path_factory):
 def test_wheel_contains_presets_and_entry_point(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     assert "stviz/presets/paper-sim.toml" in names
+    assert "stviz/web_assets/quadrotor.json" in names
     assert "stviz/py.typed" in names
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     assert "stviz = stviz.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
@@ -45,7 +56,11 @@ def test_installed_copy_finds_its_presets_away_from_the_source_tree(wheel, tmp_p
     elsewhere = tmp_path / "cwd"
     elsewhere.mkdir()
     res = subprocess.run(
-        [sys.executable, "-c", "import stviz.presets as p; print(p.__file__); print(sorted(p.builtin_presets()))"],
+        [
+            sys.executable,
+            "-c",
+            "import stviz.presets as p; print(p.__file__); print(sorted(p.builtin_presets()))",
+        ],
         capture_output=True,
         text=True,
         env=env,

@@ -177,3 +177,12 @@ def test_cli_bad_arguments_are_one_line_exit_2(args, words):
     assert res.returncode == 2, res
     assert words in res.stderr and "Traceback" not in res.stderr
     assert len([ln for ln in res.stderr.splitlines() if ln.startswith("stviz")]) == 1
+
+
+def test_preset_controller_choices_are_the_registry():
+    from stviz.control import REGISTRY
+    from stviz.fields import meta
+    from stviz.presets import Preset
+
+    field = next(f for f in dataclasses.fields(Preset) if f.name == "controller")
+    assert meta(field)["choices"] == tuple(REGISTRY)

@@ -1,0 +1,684 @@
+"""``stviz serve``: the viser page. GUI callbacks post intents; a render thread draws snapshots.
+
+Nothing here computes physics or control: the ``SimLoop`` steps ``stviz.sim``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import socket
+import threading
+import time
+import zipfile
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import viser
+import viser.uplot as uplot
+from numpy.typing import NDArray
+
+from stviz.app import scene as sc
+from stviz.app.loop import (
+    PLOT_COLUMNS,
+    SPEEDS,
+    LoadPreset,
+    Pause,
+    Play,
+    Reset,
+    SetCompare,
+    SetController,
+    SetField,
+    SetLoop,
+    SetMetricsFrom,
+    SetSpeed,
+    SimLoop,
+    Snapshot,
+    Step,
+    analyse,
+)
+from stviz.control import REGISTRY
+from stviz.disturbance import WIND_MODELS
+from stviz.errors import UserError
+from stviz.presets import (
+    MAX_PRESET_BYTES,
+    Preset,
+    PresetError,
+    builtin_presets,
+    load_preset,
+    parse_toml,
+    preset_from_dict,
+    to_toml,
+)
+from stviz.sim import TRACE_COLUMNS
+
+RENDER_HZ = 20.0
+PC = {c: i for i, c in enumerate(PLOT_COLUMNS)}
+
+
+@dataclass(frozen=True)
+class SliderSpec:
+    """A GUI slider bound to a preset field."""
+
+    key: str
+    label: str
+    lo: float
+    hi: float
+    step: float
+    hint: str
+
+
+def _st_sliders(axis: str) -> list[SliderSpec]:
+    p = f"super_twisting.{axis}"
+    return [
+        SliderSpec(f"{p}.k1", "k1 (1/s³)", 0.0, 10.0, 0.01, "surface gain on position error e1"),
+        SliderSpec(f"{p}.k2", "k2 (1/s²)", 0.0, 15.0, 0.01, "surface gain on velocity error e2"),
+        SliderSpec(f"{p}.k3", "k3 (1/s)", 0.0, 15.0, 0.01, "surface gain on acceleration error e3"),
+        SliderSpec(f"{p}.g1", "g1", 0.0, 60.0, 0.01, "super-twisting gain on |s|^½ sign(s) (eq 34)"),
+        SliderSpec(f"{p}.g2", "g2 (m/s⁶)", 0.0, 150.0, 0.01, "super-twisting gain on ∫sign(s) (eq 34)"),
+    ]
+
+
+GAIN_TABS: dict[str, list[SliderSpec]] = {
+    "x": [
+        *_st_sliders("x"),
+        SliderSpec("smc.x.gain", "SMC K (m/s⁵)", 0.0, 400.0, 1.0, "first-order SMC switching gain"),
+        SliderSpec("smc.x.eps", "SMC ε (m/s³)", 0.01, 5.0, 0.01, "tanh boundary layer (smc-tanh)"),
+    ],
+    "y": [
+        *_st_sliders("y"),
+        SliderSpec("smc.y.gain", "SMC K (m/s⁵)", 0.0, 400.0, 1.0, "first-order SMC switching gain"),
+        SliderSpec("smc.y.eps", "SMC ε (m/s³)", 0.01, 5.0, 0.01, "tanh boundary layer (smc-tanh)"),
+    ],
+    "PD": [
+        SliderSpec("pd.x.kp", "x kp (1/s²)", 0.0, 10.0, 0.01, "PD position gain, x"),
+        SliderSpec("pd.x.kd", "x kd (1/s)", 0.0, 10.0, 0.01, "PD velocity gain, x"),
+        SliderSpec("pd.y.kp", "y kp (1/s²)", 0.0, 10.0, 0.01, "PD position gain, y"),
+        SliderSpec("pd.y.kd", "y kd (1/s)", 0.0, 10.0, 0.01, "PD velocity gain, y"),
+        SliderSpec("pd.attitude.kp", "att kp (1/s²)", 0.0, 800.0, 1.0, "attitude loop ωn²"),
+        SliderSpec("pd.attitude.kd", "att kd (1/s)", 0.0, 80.0, 0.1, "attitude loop 2ζωn"),
+    ],
+    "z, yaw": [
+        SliderSpec("altitude.kp", "z kp (1/s²)", 0.0, 30.0, 0.1, "altitude PD k_Pz (eq 12)"),
+        SliderSpec("altitude.kd", "z kd (1/s)", 0.0, 30.0, 0.1, "altitude PD k_Dz (eq 12)"),
+        SliderSpec("yaw.a1", "a_ψ1 (N m s/rad)", 0.0, 2.0, 0.01, "yaw rate gain (eq 14)"),
+        SliderSpec("yaw.a2", "a_ψ2 (N m/rad)", 0.0, 2.0, 0.01, "yaw error gain (eq 14)"),
+    ],
+}
+
+DISTURBANCE_SLIDERS = [
+    SliderSpec("wind.speed", "wind L (m/s)", 0.0, 15.0, 0.1, "wind amplitude L: the paper's L"),
+    SliderSpec(
+        "wind.direction_deg",
+        "wind dir (deg)",
+        -180.0,
+        180.0,
+        1.0,
+        "direction the wind blows towards, from +x",
+    ),
+    SliderSpec(
+        "matched.amplitude", "matched τ (N m)", 0.0, 0.3, 0.001, "matched torque amplitude (roll, pitch)"
+    ),
+    SliderSpec("matched.frequency", "matched ω (rad/s)", 0.0, 5.0, 0.01, "matched torque angular frequency"),
+    SliderSpec("matched.bias", "matched bias (N m)", -0.2, 0.2, 0.001, "constant matched torque"),
+]
+
+
+def _get(preset: Preset, key: str) -> Any:
+    obj: Any = preset
+    for part in key.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def check_port_free(host: str, port: int) -> None:
+    """Fail loudly if ``host:port`` is taken (viser alone would quietly take the next port)."""
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError as err:
+            raise UserError(
+                f"--port: {host}:{port} is not available ({err.strerror}); choose another with --port"
+            ) from None
+
+
+class Dashboard:
+    """The viser server, its GUI and scene, a render thread, and the ``SimLoop`` it drives."""
+
+    def __init__(
+        self, preset: Preset, host: str = "127.0.0.1", port: int = 8080, verbose: bool = False
+    ) -> None:
+        check_port_free(host, port)
+        self.loop = SimLoop(preset)
+        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.host, self.port = host, self.server.get_port()
+        self.server.gui.configure_theme(
+            show_share_button=False, control_width="large", brand_color=(31, 119, 180)
+        )
+        self.server.scene.set_up_direction("+z")
+        self._stop = threading.Event()
+        self._vehicles: dict[str, viser.FrameHandle] = {}
+        self._trails: dict[str, Any] = {}
+        self._version = -1
+        self._last_notice = ""
+        self._recorder: Any = None
+        self._recorded_s = 0.0
+        self._last_t = 0.0
+        self._gui_lock = threading.Lock()
+        self.frames_rendered = 0
+        self._build_gui()
+        self._build_static_scene(preset)
+        self.loop.add_listener(self._on_notice)
+        self.loop.add_preview_listener(self._on_preview)
+        self.server.on_client_connect(self._on_connect)
+
+    # --- lifecycle --------------------------------------------------------------
+    @property
+    def url(self) -> str:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"http://{host}:{self.port}"
+
+    def start(self) -> None:
+        self.loop.start()
+        self._render_thread = threading.Thread(target=self._render_loop, daemon=True, name="stviz-render")
+        self._render_thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.loop.stop()
+        if hasattr(self, "_render_thread"):
+            self._render_thread.join(timeout=5)
+        self.server.stop()
+
+    # --- GUI --------------------------------------------------------------------
+    def _post(self, intent: Any) -> Any:
+        """A GUI callback: post only for a person's change (programmatic sets have no client)."""
+
+        def cb(event: viser.GuiEvent) -> None:  # type: ignore[type-arg]
+            if event.client is None:
+                return
+            self.loop.post(intent(event) if callable(intent) else intent)
+
+        return cb
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        p = self.loop.preset
+        gui.add_markdown("**stviz**: super-twisting vs PD quadrotor tracking (the paper's cubic path).")
+        self.status_md = gui.add_markdown("starting…")
+        self.notice_md = gui.add_markdown("")
+
+        with gui.add_folder("Run"):
+            names = list(builtin_presets())
+            self.preset_dd = gui.add_dropdown(
+                "Preset", names, initial_value=p.name if p.name in names else names[0],
+                hint="load a built-in preset: gains, vehicle, path and disturbances",
+            )  # fmt: skip
+            self.preset_dd.on_update(self._on_preset)
+            self.controller_dd = gui.add_dropdown(
+                "Controller", list(REGISTRY), initial_value=self.loop.primary,
+                hint="pd: cascade baseline (the paper's own PD gains are unpublished); super-twisting: the paper's; "
+                "smc-sign / smc-tanh: first-order sliding mode on the same surface",
+            )  # fmt: skip
+            self.controller_dd.on_update(self._post(lambda e: SetController(e.target.value)))
+            buttons = gui.add_button_group("Play / pause / step / reset", ("Play", "Pause", "Step", "Reset"))
+            buttons.on_click(
+                self._post(
+                    lambda e: {"Play": Play(), "Pause": Pause(), "Step": Step(), "Reset": Reset()}[
+                        e.target.value
+                    ]
+                )
+            )
+            self.buttons = buttons
+            self.speed_dd = gui.add_dropdown(
+                "Speed", [f"{s:g}x" for s in SPEEDS], initial_value="1x",
+                hint="simulated seconds per wall-clock second",
+            )  # fmt: skip
+            self.speed_dd.on_update(self._post(lambda e: SetSpeed(float(e.target.value[:-1]))))
+            self.loop_cb = gui.add_checkbox("Loop at end", False, hint="start again when the run ends")
+            self.loop_cb.on_update(self._post(lambda e: SetLoop(e.target.value)))
+            self.follow_cb = gui.add_checkbox(
+                "Camera follows vehicle", False, hint="keep the first vehicle centred"
+            )
+            self.scale_sl = gui.add_slider(
+                "Model scale", 1.0, 8.0, 0.5, 3.0, hint="drawing scale of the vehicles only"
+            )
+            self.scale_sl.on_update(lambda e: self._rebuild_vehicles())
+
+        with gui.add_folder("Compare"):
+            gui.add_markdown("Fly several controllers side by side on the same disturbance realisation.")
+            self.compare_cb = gui.add_checkbox(
+                "Compare mode", False, hint="fly the ticked controllers together"
+            )
+            self.compare_pick = {
+                n: gui.add_checkbox(n, n in ("pd", "super-twisting"), hint=REGISTRY[n].summary)
+                for n in REGISTRY
+            }
+            for h in (self.compare_cb, *self.compare_pick.values()):
+                h.on_update(self._post(lambda e: self._compare_intent()))
+
+        self.sliders: dict[str, Any] = {}
+        with gui.add_folder("Gains"):
+            tabs = gui.add_tab_group()
+            for tab_name, specs in GAIN_TABS.items():
+                with tabs.add_tab(tab_name):
+                    if tab_name in ("x", "y"):
+                        st = getattr(p.super_twisting, tab_name)
+                        derive = gui.add_checkbox(
+                            "derive g1, g2 from L", st.L is not None,
+                            hint="Levant's rule of the paper: g1 = 1.5√L, g2 = 1.1L",
+                        )  # fmt: skip
+                        lsl = gui.add_slider(
+                            "L (bound)", 0.0, 150.0, 0.1, float(st.L if st.L is not None else 10.0),
+                            hint="disturbance bound L used by the rule", disabled=st.L is None,
+                        )  # fmt: skip
+                        self._wire_derive(tab_name, derive, lsl)
+                    if tab_name == "PD":
+                        gui.add_markdown(
+                            "_The paper publishes no PD gains; this cascade is tuned to track as well as super-twisting without disturbance._"
+                        )
+                    for spec in specs:
+                        self._add_slider(spec, p)
+
+        with gui.add_folder("Disturbance"):
+            self.wind_dd = gui.add_dropdown("Wind model", list(WIND_MODELS), initial_value=p.wind.model,
+                                            hint="wind velocity model (acts through drag)")  # fmt: skip
+            self.wind_dd.on_update(self._post(lambda e: SetField("wind.model", e.target.value)))
+            for spec in DISTURBANCE_SLIDERS:
+                self._add_slider(spec, p)
+            self.seed_num = gui.add_number("Seed", p.sim.seed, min=0, max=2**31 - 1, step=1,
+                                           hint="seed of the wind realisation (same for every controller)")  # fmt: skip
+            self.seed_num.on_update(self._post(lambda e: SetField("sim.seed", int(e.target.value))))
+
+        with gui.add_folder("Analysis"):
+            self.metrics_from = gui.add_number(
+                "Metrics from (s)", 0.0, min=0.0, max=1e5, step=1.0,
+                hint="compute RMSE, max, chatter and effort from this time on (skip the initial transient)",
+            )  # fmt: skip
+            self.metrics_from.on_update(self._post(lambda e: SetMetricsFrom(float(e.target.value))))
+            self.analysis_md = gui.add_markdown("")
+        self.plots_folder = gui.add_folder("Plots")
+        self._build_plots()
+        with gui.add_folder("Export"):
+            gui.add_button("Download preset (.toml)", icon=viser.Icon.DOWNLOAD,
+                           hint="current settings as a preset: stviz run --preset FILE reproduces it").on_click(self._export_preset)  # fmt: skip
+            gui.add_button("Download run (.csv)", icon=viser.Icon.DOWNLOAD,
+                           hint="trace of the flight(s) since reset").on_click(self._export_csv)  # fmt: skip
+            gui.add_button("Save recording (.viser)", icon=viser.Icon.DOWNLOAD,
+                           hint="viser scene recording since reset, for viser's player").on_click(self._export_recording)  # fmt: skip
+            gui.add_button("Save playback (.html)", icon=viser.Icon.DOWNLOAD,
+                           hint="one standalone HTML file that replays the flight in a browser").on_click(self._export_html)  # fmt: skip
+            up = gui.add_upload_button("Upload preset (.toml)", icon=viser.Icon.UPLOAD,
+                                       hint="parsed as TOML only, at most 256 KiB")  # fmt: skip
+            up.on_upload(self._on_upload)
+
+    def _add_slider(self, spec: SliderSpec, preset: Preset) -> None:
+        value = float(_get(preset, spec.key))
+        h = self.server.gui.add_slider(
+            spec.label, spec.lo, spec.hi, spec.step, min(max(value, spec.lo), spec.hi), hint=spec.hint
+        )
+        h.on_update(self._post(lambda e, key=spec.key: SetField(key, float(e.target.value))))
+        self.sliders[spec.key] = h
+
+    def _wire_derive(self, axis: str, derive: Any, lsl: Any) -> None:
+        def on_derive(event: Any) -> None:
+            if event.client is None:
+                return
+            lsl.disabled = not derive.value
+            self.loop.post(SetField(f"super_twisting.{axis}.L", float(lsl.value) if derive.value else None))
+
+        def on_l(event: Any) -> None:
+            if event.client is None or not derive.value:
+                return
+            self.loop.post(SetField(f"super_twisting.{axis}.L", float(lsl.value)))
+
+        derive.on_update(on_derive)
+        lsl.on_update(on_l)
+        setattr(self, f"derive_{axis}", derive)
+        setattr(self, f"L_{axis}", lsl)
+
+    def _compare_intent(self) -> SetCompare:
+        return SetCompare(self.compare_cb.value, tuple(n for n, h in self.compare_pick.items() if h.value))
+
+    def _build_plots(self, names: tuple[str, ...] | None = None) -> None:
+        """(Re)create the uPlot charts with one series per flown controller.
+
+        uPlot ranges its axes over every series, so controllers not flying get
+        no series at all rather than a column of NaN.
+        """
+        for h in getattr(self, "plots", {}).values():
+            h.remove()
+        names = names or (self.loop.primary,)
+        gui = self.server.gui
+        empty = np.zeros(2)
+        ctrl = tuple(uplot.Series(label=n, stroke=sc.hex_color(sc.COLORS[n]), width=1.5) for n in names)
+        t_series = uplot.Series(label="t (s)")
+        scales = {"x": uplot.Scale(time=False)}
+
+        def plot(title: str, series: tuple[Any, ...]) -> Any:
+            data = tuple(empty for _ in range(1 + len(series)))
+            with self.plots_folder:
+                return gui.add_uplot(data, (t_series, *series), title=title, aspect=2.0, scales=scales)
+
+        ref = (uplot.Series(label="reference", stroke="#222222", width=1.5, dash=[6, 4]),)
+        s_series = (uplot.Series(label="s_x", stroke="#1f77b4"), uplot.Series(label="s_y", stroke="#ff7f0e"))
+        self.plots = {
+            "x": plot("x vs reference (m)", ref + ctrl),
+            "y": plot("y vs reference (m)", ref + ctrl),
+            "ex": plot("tracking error e_x (m)", ctrl),
+            "ey": plot("tracking error e_y (m)", ctrl),
+            "s": plot(f"sliding variable s (m/s³), {names[0]}", s_series),
+            "tau": plot("roll torque τ_φ (N m)", ctrl),
+        }
+        self._plot_names = names
+
+    def _sync_gui(self, preset: Preset) -> None:
+        """Show a loaded preset's values (programmatic sets post no intents)."""
+        with self.server.atomic():
+            for key, h in self.sliders.items():
+                h.value = min(max(float(_get(preset, key)), h.min), h.max)
+            for axis in ("x", "y"):
+                st = getattr(preset.super_twisting, axis)
+                getattr(self, f"derive_{axis}").value = st.L is not None
+                getattr(self, f"L_{axis}").disabled = st.L is None
+                if st.L is not None:
+                    getattr(self, f"L_{axis}").value = min(float(st.L), 150.0)
+            self.wind_dd.value = preset.wind.model
+            self.seed_num.value = preset.sim.seed
+            self.controller_dd.value = preset.controller
+            if preset.name in self.preset_dd.options:
+                self.preset_dd.value = preset.name
+
+    def _on_preset(self, event: Any) -> None:
+        if event.client is None:
+            return
+        try:
+            preset = load_preset(event.target.value)
+        except PresetError as err:
+            self._on_notice("error", str(err))
+            return
+        self.loop.post(LoadPreset(preset))
+        self._sync_gui(preset)
+
+    def _on_upload(self, event: Any) -> None:
+        f = event.target.value
+        try:
+            if len(f.content) > MAX_PRESET_BYTES:
+                raise PresetError(f"{f.name}: larger than {MAX_PRESET_BYTES // 1024} KiB; not a preset")
+            try:
+                text = f.content.decode("utf-8")
+            except UnicodeDecodeError as err:
+                raise PresetError(f"{f.name}: not UTF-8 text (byte {err.start})") from None
+            preset = preset_from_dict(parse_toml(text, f.name), f.name)
+        except PresetError as err:
+            self._on_notice("error", f"upload rejected: {err}")
+            return
+        self.loop.post(LoadPreset(preset))
+        self._sync_gui(preset)
+        self._on_notice("info", f"loaded {f.name}")
+
+    # --- notices ------------------------------------------------------------------
+    def _on_notice(self, kind: str, text: str) -> None:
+        color = {"error": "red", "warning": "yellow", "info": "blue"}.get(kind, "blue")
+        self._last_notice = f"{kind}: {text}"
+        self.notice_md.content = f"**{kind}:** {text}"
+        for client in self.server.get_clients().values():
+            client.add_notification(kind.capitalize(), text, color=color, auto_close_seconds=12.0)
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        if self._last_notice:
+            kind, _, text = self._last_notice.partition(": ")
+            client.add_notification(kind.capitalize(), text, auto_close_seconds=8.0)
+
+    # --- scene ----------------------------------------------------------------------
+    def _build_static_scene(self, preset: Preset) -> None:
+        s = self.server.scene
+        ref = preset.build_reference()
+        path = ref.path(300)
+        lo, hi = path.min(axis=0), path.max(axis=0)
+        center = (lo + hi) / 2
+        size = float(max(hi[0] - lo[0], hi[1] - lo[1], 10.0)) + 10.0
+        s.add_grid("/ground", width=size, height=size, cell_size=1.0, section_size=5.0,
+                   position=(center[0], center[1], 0.0))  # fmt: skip
+        self.ref_path = s.add_line_segments(
+            "/reference/path", sc.segments(path), sc.REFERENCE_COLOR, thickness=0.05
+        )
+        self.ref_point = s.add_icosphere("/reference/point", 0.12, (20, 20, 20), position=tuple(path[0]))
+        self.ghost = s.add_line_segments("/preview", sc.segments(path[:2]), sc.GHOST_COLOR, thickness=0.035)
+        self.wind_arrow = s.add_arrows(
+            "/wind", np.zeros((1, 2, 3)), sc.WIND_COLOR, shaft_radius=0.04, head_radius=0.1, head_length=0.25
+        )
+        self.server.initial_camera.position = (center[0] - 6.0, center[1] - 16.0, 12.0)
+        self.server.initial_camera.look_at = (center[0], center[1], 1.0)
+
+    def _refresh_reference(self, preset: Preset) -> None:
+        self.ref_path.points = sc.segments(preset.build_reference().path(300))
+
+    def _rebuild_vehicles(self) -> None:
+        snap = self.loop.snapshot()
+        with self.server.atomic():
+            for h in self._vehicles.values():
+                h.remove()
+            for h in self._trails.values():
+                h.remove()
+            self._vehicles, self._trails = {}, {}
+            arm = snap.preset.vehicle.arm_length
+            for f in snap.flights:
+                color = sc.COLORS.get(f.name, (100, 100, 100))
+                self._vehicles[f.name] = sc.add_quadrotor(
+                    self.server.scene, f"/vehicles/{f.name}", color, arm, self.scale_sl.value
+                )
+                self._trails[f.name] = self.server.scene.add_line_segments(
+                    f"/trails/{f.name}", sc.segments(f.position[None, :]), color, thickness=0.04
+                )
+            self._refresh_reference(snap.preset)
+        self._version = snap.version
+        self._restart_recording()
+
+    def _on_preview(self, path: NDArray[np.float64], version: int) -> None:
+        self.ghost.points = sc.segments(path)
+
+    # --- render loop ------------------------------------------------------------------
+    def _render_loop(self) -> None:
+        period = 1.0 / RENDER_HZ
+        n = 0
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            try:
+                self.render(n)
+            except Exception as err:  # keep serving; say what went wrong
+                self._on_notice("error", f"render failed: {err!r}")
+                time.sleep(1.0)
+            n += 1
+            time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+
+    def render(self, n: int) -> None:
+        """Draw one frame: poses every frame, trails and plots at 5 Hz, text at 2 Hz."""
+        snap = self.loop.snapshot()
+        if snap.version != self._version:
+            self._rebuild_vehicles()
+            snap = self.loop.snapshot()
+        with self.server.atomic():
+            for f in snap.flights:
+                h = self._vehicles.get(f.name)
+                if h is not None:
+                    h.position = f.position
+                    h.wxyz = f.quat
+            if snap.flights:
+                first = snap.flights[0]
+                self.ref_point.position = first.ref_position
+                base = first.position + np.array([0.0, 0.0, 0.8])
+                self.wind_arrow.points = np.array([[base, base + 0.5 * first.wind]])
+                if self.follow_cb.value:
+                    for client in self.server.get_clients().values():
+                        client.camera.look_at = first.position
+            if n % 4 == 0:
+                for f in snap.flights:
+                    if f.name in self._trails and len(f.trail) > 1:
+                        self._trails[f.name].points = sc.segments(f.trail)
+                self._update_plots(snap)
+            if n % 10 == 0:
+                self._update_text(snap)
+        self._record_frame(snap)
+        self.frames_rendered += 1
+
+    def _update_plots(self, snap: Snapshot) -> None:
+        names = tuple(f.name for f in snap.flights)
+        if names != self._plot_names:
+            self._build_plots(names)
+        if not snap.flights or len(snap.flights[0].plot) < 2:
+            return
+        base = snap.flights[0].plot
+        n = len(base)
+        t = base[:, PC["t"]]
+
+        def col(f: Any, key: str) -> NDArray[np.float64]:
+            pl = f.plot
+            if len(pl) != n:  # a flight that stopped early: hold its last value (uPlot dislikes NaN)
+                idx = np.clip(np.arange(n) - (n - len(pl)), 0, max(len(pl) - 1, 0))
+                pl = pl[idx] if len(pl) else np.zeros_like(base)
+            if key == "ex":
+                return pl[:, PC["x"]] - pl[:, PC["x_ref"]]
+            if key == "ey":
+                return pl[:, PC["y"]] - pl[:, PC["y_ref"]]
+            return pl[:, PC[key]]
+
+        def per_flight(key: str) -> tuple[NDArray[np.float64], ...]:
+            return tuple(col(f, key) for f in snap.flights)
+
+        self.plots["x"].data = (t, base[:, PC["x_ref"]], *per_flight("x"))
+        self.plots["y"].data = (t, base[:, PC["y_ref"]], *per_flight("y"))
+        self.plots["ex"].data = (t, *per_flight("ex"))
+        self.plots["ey"].data = (t, *per_flight("ey"))
+        self.plots["s"].data = (t, base[:, PC["s_x"]], base[:, PC["s_y"]])
+        self.plots["tau"].data = (t, *per_flight("tau_x"))
+
+    def _update_text(self, snap: Snapshot) -> None:
+        first = snap.flights[0] if snap.flights else None
+        state = "playing" if snap.playing else "paused"
+        t = first.t if first else 0.0
+        flown = ", ".join(f.name for f in snap.flights)
+        self.status_md.content = (
+            f"t = **{t:.2f} s** of {snap.preset.sim.duration:g} s · {state} · speed {snap.speed:g}× · "
+            f"lag {snap.lag_s * 1e3:.0f} ms · preset `{snap.preset.name}` · flying {flown}"
+        )
+        a = analyse(snap.preset)
+        lines = ["| axis | surface p³+k3p²+k2p+k1 | super-twisting condition |", "|---|---|---|"]
+        for axis in ("x", "y"):
+            h, c = a.hurwitz[axis], a.condition[axis]
+            lines.append(f"| {axis} | {h.describe()} | {c.describe()} |")
+        lines.append(
+            "\nSufficient (not necessary) condition of Moreno & Osorio, eq 39 corrected; "
+            "it assumes l2 = (g/I)·max|dτ/dt| of the matched torque and l1 = 0."
+        )
+        lines += [
+            "",
+            "| controller | axis | RMSE m | max m | chatter N m/s | effort |",
+            "|---|---|---|---|---|---|",
+        ]
+        for f in snap.flights:
+            for axis, m in f.metrics.items():
+                lines.append(
+                    f"| {f.name} | {axis} | {m.rmse:.4f} | {m.max_abs:.4f} | {m.chattering:.4f} | {m.effort:.4g} |"
+                )
+            if f.divergence:
+                lines.append(f"| {f.name} | — | **{f.divergence}** | | | |")
+        self.analysis_md.content = "\n".join(lines)
+
+    # --- recording and export -------------------------------------------------------
+    def _restart_recording(self) -> None:
+        self._recorder = self.server.get_scene_serializer()
+        self._recorded_s = 0.0
+        self._last_t = 0.0
+
+    def _record_frame(self, snap: Snapshot) -> None:
+        if self._recorder is None or not snap.flights:
+            return
+        t = snap.flights[0].t
+        dt = t - self._last_t
+        if dt > 0:
+            self._recorder.insert_sleep(dt)
+            self._recorded_s += dt
+        self._last_t = t
+        if self._recorded_s > 300.0:  # bound memory: keep at most 5 min of flight
+            self._restart_recording()
+
+    def _take_recording(self) -> Any:
+        rec = self._recorder
+        self._restart_recording()
+        return rec
+
+    def _export_preset(self, event: Any) -> None:
+        preset = self.loop.export_preset()
+        header = (
+            f"Exported from the stviz dashboard on {time.strftime('%Y-%m-%d %H:%M:%S')} (from preset {preset.name}).\n"
+            f"Reproduce with: stviz run --preset FILE (flies {preset.controller}; --controller all for every one)."
+        )
+        if event.client is not None:
+            event.client.send_file_download(
+                f"{preset.name}.toml", to_toml(preset, header).encode(), save_immediately=True
+            )
+
+    def csv_bytes(self) -> tuple[str, bytes]:
+        """The trace(s) since reset: one CSV, or a zip with one per controller in compare mode."""
+        with self.loop._lock:
+            traces = [(f.name, f.sim.trace.data.copy()) for f in self.loop.flights]
+
+        def csv(data: NDArray[np.float64]) -> bytes:
+            buf = io.StringIO()
+            np.savetxt(buf, data, delimiter=",", header=",".join(TRACE_COLUMNS), comments="", fmt="%.9g")
+            return buf.getvalue().encode()
+
+        if len(traces) == 1:
+            return f"{traces[0][0]}-trace.csv", csv(traces[0][1])
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+            for name, data in traces:
+                z.writestr(f"{name}/trace.csv", csv(data))
+        return "stviz-runs.zip", buf.getvalue()
+
+    def _export_csv(self, event: Any) -> None:
+        name, data = self.csv_bytes()
+        if event.client is not None:
+            event.client.send_file_download(name, data, save_immediately=True)
+
+    def _export_recording(self, event: Any) -> None:
+        data = self._take_recording().serialize()
+        if event.client is not None:
+            event.client.send_file_download("stviz-flight.viser", data, save_immediately=True)
+
+    def _export_html(self, event: Any) -> None:
+        html = self._take_recording().as_html()
+        if event.client is not None:
+            event.client.send_file_download("stviz-flight.html", html.encode(), save_immediately=True)
+
+
+def serve(preset_name: str, host: str, port: int, controller: str | None = None) -> int:
+    """Run the dashboard until Ctrl-C or SIGTERM; returns the exit status."""
+    import signal
+
+    preset = load_preset(preset_name)
+    if controller:
+        from dataclasses import replace
+
+        preset = replace(preset, controller=controller)
+    if host in ("0.0.0.0", "::"):
+        print(f"stviz: warning: binding to {host} exposes the dashboard to every network this machine is on")
+    dash = Dashboard(preset, host, port)
+    dash.start()
+    print(f"stviz dashboard on {dash.url}  (preset {preset.name}; Ctrl-C stops)", flush=True)
+    stop = threading.Event()
+    with contextlib.suppress(ValueError):  # not in the main thread: no signal handler
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    print("stviz: stopping", flush=True)
+    dash.stop()
+    return 0
+
+
+__all__ = ["Dashboard", "check_port_free", "serve"]

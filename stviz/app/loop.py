@@ -1,0 +1,555 @@
+"""The dashboard's simulation loop: intents in, simulations stepped in real time, snapshots out.
+
+No viser here: GUI callbacks (on viser's thread pool) only ``post()`` intents;
+the loop thread applies them, in order, between control steps, and steps every
+flown ``Simulation`` (one, or several in compare mode, all on one disturbance
+realisation). The renderer reads :meth:`SimLoop.snapshot`. All physics and
+control stay in ``stviz.sim``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stviz.analysis import AxisMetrics, GainCondition, HurwitzReport, gain_condition, hurwitz
+from stviz.control import REGISTRY
+from stviz.presets import Preset, PresetError, with_fields
+from stviz.results import compute_metrics
+from stviz.sim import COL, DIVERGED, FINISHED, RUNNING, Simulation
+
+SPEEDS = (0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
+#: seconds of history in the live plots
+PLOT_WINDOW_S = 20.0
+#: plot samples per simulated second (decimated from the 100 Hz control rate)
+PLOT_RATE_HZ = 50.0
+#: trail samples per simulated second, and how many are kept
+TRAIL_RATE_HZ = 10.0
+TRAIL_POINTS = 600
+
+# --- intents ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SetField:
+    """Change one preset field by dotted key (``super_twisting.x.k1``, ``wind.speed``...)."""
+
+    key: str
+    value: object
+
+
+@dataclass(frozen=True)
+class SetController:
+    name: str
+
+
+@dataclass(frozen=True)
+class SetCompare:
+    """Fly several controllers side by side (``enabled``) and which ones."""
+
+    enabled: bool
+    names: tuple[str, ...] = ("pd", "super-twisting")
+
+
+@dataclass(frozen=True)
+class LoadPreset:
+    preset: Preset
+
+
+@dataclass(frozen=True)
+class Play:
+    pass
+
+
+@dataclass(frozen=True)
+class Pause:
+    pass
+
+
+@dataclass(frozen=True)
+class Step:
+    """Advance one control period while paused."""
+
+
+@dataclass(frozen=True)
+class Reset:
+    pass
+
+
+@dataclass(frozen=True)
+class SetSpeed:
+    factor: float
+
+
+@dataclass(frozen=True)
+class SetLoop:
+    enabled: bool
+
+
+@dataclass(frozen=True)
+class SetMetricsFrom:
+    """Compute the live metrics from this simulated time on (s), like ``--metrics-from``."""
+
+    seconds: float
+
+
+Intent = (
+    SetField
+    | SetController
+    | SetCompare
+    | LoadPreset
+    | Play
+    | Pause
+    | Step
+    | Reset
+    | SetSpeed
+    | SetLoop
+    | SetMetricsFrom
+)
+
+#: keys whose change re-generates the disturbance series (same seed)
+_DISTURBANCE_PREFIXES = ("wind.", "matched.")
+#: keys the running simulation can take without a reset
+_LIVE_PREFIXES = ("super_twisting.", "smc.", "pd.", "altitude.", "yaw.")
+
+
+class RingBuffer:
+    """Fixed-capacity ring of rows (capacity, width); ``view()`` returns them oldest first."""
+
+    def __init__(self, capacity: int, width: int) -> None:
+        self._buf = np.full((capacity, width), np.nan)
+        self._n = 0
+        self._i = 0
+
+    def push(self, row: NDArray[np.float64]) -> None:
+        self._buf[self._i] = row
+        self._i = (self._i + 1) % self._buf.shape[0]
+        self._n = min(self._n + 1, self._buf.shape[0])
+
+    def clear(self) -> None:
+        self._n = 0
+        self._i = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    def view(self) -> NDArray[np.float64]:
+        if self._n < self._buf.shape[0]:
+            return self._buf[: self._n].copy()
+        return np.concatenate((self._buf[self._i :], self._buf[: self._i]))
+
+
+#: trace columns kept for the live plots, in this order
+PLOT_COLUMNS = ("t", "x", "x_ref", "y", "y_ref", "s_x", "s_y", "tau_x", "tau_y", "z")
+
+
+@dataclass
+class Flight:
+    """One flown controller: its simulation and bounded histories for plots and trail."""
+
+    name: str
+    sim: Simulation
+    plot: RingBuffer = field(
+        default_factory=lambda: RingBuffer(int(PLOT_WINDOW_S * PLOT_RATE_HZ), len(PLOT_COLUMNS))
+    )
+    trail: RingBuffer = field(default_factory=lambda: RingBuffer(TRAIL_POINTS, 3))
+    metrics: dict[str, AxisMetrics] = field(default_factory=dict)
+
+    def record(self) -> None:
+        row = self.sim.last_row
+        k = self.sim.k - 1  # the step just taken
+        per_s = round(1.0 / self.sim.period)
+        if k % max(1, round(per_s / PLOT_RATE_HZ)) == 0:
+            self.plot.push(row[[COL[c] for c in PLOT_COLUMNS]])
+        if k % max(1, round(per_s / TRAIL_RATE_HZ)) == 0:
+            self.trail.push(row[[COL["x"], COL["y"], COL["z"]]])
+
+    def clear(self) -> None:
+        self.plot.clear()
+        self.trail.clear()
+        self.metrics = {}
+
+
+@dataclass(frozen=True)
+class FlightView:
+    """What the renderer needs of one flight, copied out under the lock."""
+
+    name: str
+    t: float
+    status: str
+    position: NDArray[np.float64]
+    quat: NDArray[np.float64]
+    ref_position: NDArray[np.float64]
+    wind: NDArray[np.float64]
+    plot: NDArray[np.float64]
+    trail: NDArray[np.float64]
+    metrics: dict[str, AxisMetrics]
+    divergence: str | None
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """Hurwitz per axis and the super-twisting gain condition for the current gains."""
+
+    hurwitz: dict[str, HurwitzReport]
+    condition: dict[str, GainCondition]
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    preset: Preset
+    primary: str
+    flights: tuple[FlightView, ...]
+    playing: bool
+    speed: float
+    lag_s: float
+    version: int  #: bumps on reset / preset load / flight set change
+
+
+def analyse(preset: Preset, l1: float = 0.0) -> Analysis:
+    """Hurwitz and the gain condition, with l2 from the matched disturbance's rate bound.
+
+    l2 bounds the derivative of the perturbation in s' (eq 38): kappa times
+    the matched torque's rate bound, kappa = g / I of the axis. l1 (the part
+    vanishing at s = 0) is taken as ``l1``, 0 by default.
+    """
+    v = preset.vehicle
+    rate = preset.matched.rate_bound()
+    h, c = {}, {}
+    for axis, inertia in (("x", v.inertia[1]), ("y", v.inertia[0])):
+        st = getattr(preset.super_twisting, axis)
+        h[axis] = hurwitz(st.k1, st.k2, st.k3)
+        c[axis] = gain_condition(st.g1, st.g2, l1, v.gravity / inertia * rate)
+    return Analysis(h, c)
+
+
+Listener = Callable[[str, str], None]
+
+
+class SimLoop:
+    """Owns the flown simulations; applies intents between steps; keeps real time.
+
+    ``notify(kind, text)`` listeners hear about divergence, the end of a run and
+    rejected input (kind: "error", "warning", "info"); ``on_preview`` listeners get
+    the predicted path (n, 3) of the primary controller after a change.
+    """
+
+    def __init__(self, preset: Preset, controller: str | None = None) -> None:
+        self.preset = preset
+        self.primary = controller or preset.controller
+        self.compare = False
+        self.compare_names: tuple[str, ...] = ("pd", "super-twisting")
+        self.playing = True
+        self.speed = 1.0
+        self.loop_at_end = False
+        self.metrics_from = 0.0
+        self.periods_stepped = 0  #: control periods advanced since start, across resets
+        self.version = 0
+        self.lag_s = 0.0
+        self._debt = 0.0  #: simulated seconds owed to the wall clock
+        self._auto_paused = False  #: paused by the loop (end, divergence), not by a person
+        self.lag_history = RingBuffer(10_000, 1)
+        self._intents: queue.SimpleQueue[Intent] = queue.SimpleQueue()
+        self._lock = threading.RLock()
+        self._listeners: list[Listener] = []
+        self._preview_listeners: list[Callable[[NDArray[np.float64], int], None]] = []
+        self._preview_request = threading.Event()
+        self._preview_version = 0
+        self.applied: list[Intent] = []  #: every intent applied, in order (for tests and the log)
+        self.flights: list[Flight] = []
+        self._build_flights()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+    # --- wiring ---------------------------------------------------------------
+    def add_listener(self, fn: Listener) -> None:
+        self._listeners.append(fn)
+
+    def add_preview_listener(self, fn: Callable[[NDArray[np.float64], int], None]) -> None:
+        self._preview_listeners.append(fn)
+
+    def post(self, intent: Intent) -> None:
+        """Queue an intent; safe from any thread. Applied at the next control step."""
+        self._intents.put(intent)
+
+    def _notify(self, kind: str, text: str) -> None:
+        for fn in list(self._listeners):
+            fn(kind, text)
+
+    # --- flights --------------------------------------------------------------
+    @property
+    def flown(self) -> tuple[str, ...]:
+        if self.compare:
+            names = tuple(n for n in REGISTRY if n in self.compare_names)
+            return names or (self.primary,)
+        return (self.primary,)
+
+    def _build_flights(self) -> None:
+        series = self.preset.build_disturbances()
+        self.flights = [Flight(n, Simulation(self.preset, n, series=series)) for n in self.flown]
+        self.version += 1
+
+    def _series(self):  # type: ignore[no-untyped-def]
+        return self.flights[0].sim.series
+
+    # --- intents --------------------------------------------------------------
+    def apply_pending(self) -> int:
+        """Apply every queued intent in order; returns how many."""
+        n = 0
+        while True:
+            try:
+                intent = self._intents.get_nowait()
+            except queue.Empty:
+                return n
+            with self._lock:
+                self._apply(intent)
+            self.applied.append(intent)
+            n += 1
+
+    def _apply(self, intent: Intent) -> None:
+        if isinstance(intent, SetField):
+            self._set_field(intent.key, intent.value)
+        elif isinstance(intent, SetController):
+            if intent.name not in REGISTRY:
+                self._notify("error", f"unknown controller {intent.name!r}")
+                return
+            self.primary = intent.name
+            if self.compare:
+                self._build_flights()
+            else:
+                f = self.flights[0]
+                f.sim.set_controller(intent.name)
+                f.name = intent.name
+                self.version += 1
+            self._request_preview()
+        elif isinstance(intent, SetCompare):
+            self.compare = intent.enabled
+            self.compare_names = tuple(n for n in intent.names if n in REGISTRY)
+            self._build_flights()
+            self.playing = True  # a new comparison starts flying at once
+        elif isinstance(intent, LoadPreset):
+            self.preset = intent.preset
+            self.primary = intent.preset.controller if not self.compare else self.primary
+            self._build_flights()
+            self.playing = True
+            self._request_preview()
+        elif isinstance(intent, Play):
+            if all(f.sim.status != RUNNING for f in self.flights):
+                self._reset()
+            self.playing = True
+        elif isinstance(intent, Pause):
+            self.playing = False
+            self._auto_paused = False
+        elif isinstance(intent, Step):
+            self.playing = False
+            self._step_all()
+        elif isinstance(intent, Reset):
+            self._reset()
+        elif isinstance(intent, SetSpeed):
+            self.speed = float(min(max(intent.factor, SPEEDS[0]), SPEEDS[-1]))
+        elif isinstance(intent, SetLoop):
+            self.loop_at_end = intent.enabled
+        elif isinstance(intent, SetMetricsFrom):
+            self.metrics_from = max(0.0, float(intent.seconds))
+
+    def _set_field(self, key: str, value: object) -> None:
+        try:
+            new = with_fields(self.preset, {key: value}, check_hurwitz=False)
+        except PresetError as err:
+            self._notify("error", f"rejected: {err}")
+            return
+        self.preset = new
+        if key.startswith(_LIVE_PREFIXES):
+            for f in self.flights:
+                f.sim.set_gains(new.gains)
+            if key.startswith("super_twisting."):
+                rep = analyse(new)
+                for axis, h in rep.hurwitz.items():
+                    if not h.stable:
+                        self._notify(
+                            "warning", f"{axis}-axis surface is not Hurwitz ({h.reason}): expect divergence"
+                        )
+        elif key == "wind.speed":  # same gusts, rescaled: every flight shares the series
+            self.flights[0].sim.set_wind_speed(new.wind.speed)
+        elif key.startswith(_DISTURBANCE_PREFIXES):
+            series = new.build_disturbances()
+            for f in self.flights:
+                f.sim.set_disturbances(new, series)
+        else:  # vehicle, initial state, reference, timing: a new run
+            self._build_flights()
+        self._request_preview()
+
+    def _reset(self) -> None:
+        """Back to t = 0; a pause the loop made itself (end of run, divergence) is lifted."""
+        if self._auto_paused:
+            self.playing = True
+            self._auto_paused = False
+        for f in self.flights:
+            f.sim.preset = self.preset
+            f.sim.reset()
+            f.clear()
+        self.version += 1
+
+    # --- stepping -------------------------------------------------------------
+    def _step_all(self) -> bool:
+        """One control period for every running flight; False when none is running."""
+        any_running = False
+        self.periods_stepped += 1
+        for f in self.flights:
+            if f.sim.status != RUNNING:
+                continue
+            status = f.sim.step()
+            f.record()
+            any_running = True
+            if status == DIVERGED and f.sim.divergence is not None:
+                self.playing = False
+                self._auto_paused = True
+                self._notify(
+                    "error", f"{f.name} {f.sim.divergence.describe()}. Paused; press Reset to fly again."
+                )
+            elif status == FINISHED and all(g.sim.status != RUNNING for g in self.flights):
+                if self.loop_at_end:
+                    self._reset()
+                else:
+                    self.playing = False
+                    self._auto_paused = True
+                    self._notify(
+                        "info", f"run finished at t = {f.sim.t:.1f} s; press Reset or Play to fly again"
+                    )
+        return any_running
+
+    def update_metrics(self) -> None:
+        with self._lock:
+            for f in self.flights:
+                if f.sim.trace.n > 1 and f.sim.t > self.metrics_from:
+                    f.metrics = compute_metrics(f.sim, self.metrics_from)
+
+    def advance(self, wall_dt: float) -> int:
+        """Apply intents, then step as many control periods as ``wall_dt`` x speed covers."""
+        self.apply_pending()
+        if not self.playing:
+            self.lag_s = 0.0
+            return 0
+        period = self.flights[0].sim.period
+        self._debt += wall_dt * self.speed
+        steps = 0
+        with self._lock:
+            while self._debt >= period and self.playing:
+                if not self._step_all():
+                    break
+                self._debt -= period
+                steps += 1
+                if steps % 10 == 0:  # let intents in between bursts at high speed
+                    self.apply_pending()
+        self.lag_s = self._debt / self.speed
+        if self._debt > 0.5 * self.speed:  # more than half a second behind: drop, and say so in lag
+            self._debt = 0.0
+        return steps
+
+    def run(self, stop: threading.Event | None = None, tick: float = 0.005) -> None:
+        """Loop thread body: advance in real time until ``stop`` is set."""
+        stop = stop or self._stop
+        last = time.perf_counter()
+        last_metrics = last
+        while not stop.is_set():
+            now = time.perf_counter()
+            self.advance(now - last)
+            if self.playing:
+                self.lag_history.push(np.array([self.lag_s]))
+            last = now
+            if now - last_metrics > 0.5:
+                self.update_metrics()
+                last_metrics = now
+            spent = time.perf_counter() - now
+            time.sleep(max(0.0, tick - spent))
+
+    def start(self) -> None:
+        """Start the loop thread and the preview worker (daemon threads)."""
+        for target in (self.run, self._preview_worker):
+            t = threading.Thread(target=target, daemon=True, name=f"stviz-{target.__name__}")
+            t.start()
+            self._threads.append(t)
+        self._request_preview()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._preview_request.set()
+        for t in self._threads:
+            t.join(timeout=5)
+
+    # --- preview --------------------------------------------------------------
+    def _request_preview(self) -> None:
+        self._preview_version += 1
+        self._preview_request.set()
+
+    def compute_preview(self) -> tuple[NDArray[np.float64], int]:
+        """Headless run of the primary controller with the current settings: (n, 3) path."""
+        with self._lock:
+            preset, name, version = self.preset, self.primary, self._preview_version
+            series = self._series()
+        sim = Simulation(preset, name, series=dataclasses.replace(series), record=True)
+        sim.run()
+        tr = sim.trace
+        stride = max(1, round(0.1 / sim.period))
+        path = np.column_stack((tr["x"], tr["y"], tr["z"]))[::stride]
+        return path, version
+
+    def _preview_worker(self) -> None:
+        while not self._stop.is_set():
+            self._preview_request.wait()
+            self._preview_request.clear()
+            if self._stop.is_set():
+                return
+            try:
+                path, version = self.compute_preview()
+            except Exception as err:  # a preview must never take the loop down
+                self._notify("warning", f"preview failed: {err}")
+                continue
+            if version == self._preview_version:
+                for fn in list(self._preview_listeners):
+                    fn(path, version)
+
+    def export_preset(self) -> Preset:
+        """The current settings as a preset that flies the current (first) controller."""
+        with self._lock:
+            return dataclasses.replace(self.preset, controller=self.primary)
+
+    # --- reading --------------------------------------------------------------
+    def snapshot(self) -> Snapshot:
+        with self._lock:
+            views = []
+            for f in self.flights:
+                s = f.sim
+                wind, _ = s.series.at(s.k)
+                views.append(
+                    FlightView(
+                        name=f.name,
+                        t=s.t,
+                        status=s.status,
+                        position=s.x[0:3].copy(),
+                        quat=s.x[6:10].copy(),
+                        ref_position=s.reference.sample(s.t).pos,
+                        wind=wind.copy(),
+                        plot=f.plot.view(),
+                        trail=f.trail.view(),
+                        metrics=dict(f.metrics),
+                        divergence=s.divergence.describe() if s.divergence else None,
+                    )
+                )
+            return Snapshot(
+                self.preset, self.primary, tuple(views), self.playing, self.speed, self.lag_s, self.version
+            )
+
+    def lag_percentiles(self) -> dict[str, float]:
+        lags = self.lag_history.view()[:, 0]
+        if lags.size == 0:
+            return {"p50": 0.0, "p95": 0.0, "p99": 0.0, "max": 0.0}
+        p50, p95, p99 = np.percentile(lags, [50, 95, 99])
+        return {"p50": float(p50), "p95": float(p95), "p99": float(p99), "max": float(lags.max())}

@@ -1,0 +1,90 @@
+"""Scene pieces: the quadrotor model (from ``web_assets/quadrotor.json``), colours, paths."""
+
+from __future__ import annotations
+
+import json
+import math
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+from numpy.typing import NDArray
+
+#: one colour per controller, used for its vehicle, trail and plot series
+COLORS: dict[str, tuple[int, int, int]] = {
+    "pd": (214, 39, 40),
+    "super-twisting": (31, 119, 180),
+    "smc-sign": (255, 127, 14),
+    "smc-tanh": (44, 160, 44),
+}
+REFERENCE_COLOR = (30, 30, 30)
+GHOST_COLOR = (150, 190, 235)
+WIND_COLOR = (120, 80, 200)
+
+
+def asset_dirs() -> list[Path]:
+    here = Path(__file__).resolve().parent.parent
+    return [d for d in (here / "web_assets", here.parent / "web_assets") if d.is_dir()]
+
+
+@cache
+def quadrotor_geometry() -> dict[str, Any]:
+    for d in asset_dirs():
+        f = d / "quadrotor.json"
+        if f.is_file():
+            return json.loads(f.read_text())  # type: ignore[no-any-return]
+    raise FileNotFoundError("web_assets/quadrotor.json is missing from the installation")
+
+
+def hex_color(rgb: tuple[int, int, int]) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*rgb)
+
+
+def add_quadrotor(
+    scene: viser.SceneApi, name: str, color: tuple[int, int, int], arm_length: float, scale: float
+) -> viser.FrameHandle:
+    """A quadrotor under frame ``name``: hub, two arms, four motors and rotors, a front marker.
+
+    Geometry is in body FLU; the frame's pose is the vehicle's. ``scale`` only
+    enlarges the drawing so a 0.45 m vehicle stays visible over a 15 m path.
+    """
+    g = quadrotor_geometry()
+    k = arm_length / 0.225 * scale
+    frame = scene.add_frame(name, show_axes=False)
+    hub = g["hub"]
+    scene.add_box(f"{name}/hub", hub["color"], tuple(np.array(hub["size"]) * k))
+    arm = g["arm"]
+    span = 2 * arm_length * scale
+    scene.add_box(f"{name}/arm_x", color, (span, arm["width"] * k, arm["thickness"] * k))
+    scene.add_box(f"{name}/arm_y", color, (arm["width"] * k, span, arm["thickness"] * k))
+    motor, rotor = g["motor"], g["rotor"]
+    upright = (math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0)  # cylinder axis y -> z
+    arm_l = arm_length * scale
+    for i, (x, y) in enumerate(((0.0, -arm_l), (-arm_l, 0.0), (0.0, arm_l), (arm_l, 0.0)), start=1):
+        scene.add_cylinder(
+            f"{name}/motor{i}", motor["radius"] * k, motor["height"] * k, motor["color"],
+            position=(x, y, motor["height"] * k / 2), wxyz=upright,
+        )  # fmt: skip
+        scene.add_cylinder(
+            f"{name}/rotor{i}", rotor["radius"] * k, rotor["thickness"] * k, rotor["color"],
+            opacity=rotor["opacity"], position=(x, y, rotor["height"] * k), wxyz=upright,
+        )  # fmt: skip
+    fm = g["front_marker"]
+    scene.add_icosphere(f"{name}/front", fm["radius"] * k, fm["color"], position=(arm_l, 0.0, 0.03 * k))
+    gear = g["landing_gear"]
+    for side in (-1, 1):
+        scene.add_box(
+            f"{name}/gear{side}", gear["color"], tuple(np.array(gear["size"]) * k),
+            position=(side * gear["offset_x"] * k, 0.0, -gear["size"][2] * k / 2),
+        )  # fmt: skip
+    return frame
+
+
+def segments(points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Polyline (n, 3) -> line segments (n-1, 2, 3) for ``add_line_segments``."""
+    pts = points[np.all(np.isfinite(points), axis=1)]
+    if len(pts) < 2:
+        pts = np.zeros((2, 3)) if len(pts) == 0 else np.vstack([pts, pts])
+    return np.stack([pts[:-1], pts[1:]], axis=1)
