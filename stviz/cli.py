@@ -90,7 +90,25 @@ def build_parser() -> argparse.ArgumentParser:
         "--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1, this machine only)"
     )
     serve.add_argument("--port", type=_port, default=8080, help="port (default: 8080)")
+
+    rp = sub.add_parser("replay", help="play a flight log (.tlog, .bin, .ulg) in the dashboard")
+    rp.add_argument("log", metavar="LOG", help="a MAVLink .tlog, ArduPilot .bin or PX4 .ulg file")
+    rp.add_argument("--summary", action="store_true",
+                    help="print a JSON summary (duration, message counts, rates, ENU range) and exit")  # fmt: skip
+    rp.add_argument("--speed", type=_speed, default=1.0, help="playback speed, 0.25 to 20 (default 1)")
+    rp.add_argument("--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1)")
+    rp.add_argument("--port", type=_port, default=8080, help="port (default: 8080)")
     return p
+
+
+def _speed(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and 0.25 <= v <= 20.0):
+        raise argparse.ArgumentTypeError(f"must be between 0.25 and 20, got {text!r}")
+    return v
 
 
 def _port(text: str) -> int:
@@ -115,6 +133,19 @@ def cmd_serve(args: argparse.Namespace) -> int:
     except ImportError as err:
         raise UserError(f"the dashboard needs viser: pip install viser ({err})") from None
     return serve(args.preset, args.host, args.port, args.controller)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    import json
+
+    from stviz.mavlink.logs import summarize
+
+    if args.summary:
+        print(json.dumps(summarize(args.log), indent=2))
+        return EXIT_OK
+    from stviz.app.replay import replay
+
+    return replay(args.log, args.host, args.port, args.speed)
 
 
 def cmd_presets(args: argparse.Namespace) -> int:
@@ -158,7 +189,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_DIVERGED if any(r.sim.divergence for r in results) else EXIT_OK
 
 
-COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve}
+COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve, "replay": cmd_replay}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -654,31 +654,48 @@ class Dashboard:
             event.client.send_file_download("stviz-flight.html", html.encode(), save_immediately=True)
 
 
-def serve(preset_name: str, host: str, port: int, controller: str | None = None) -> int:
-    """Run the dashboard until Ctrl-C or SIGTERM; returns the exit status."""
+def run_until_stopped(app: Any, banner: str) -> int:
+    """Start ``app`` (``start()``/``stop()``), print ``banner``, serve until Ctrl-C or SIGTERM.
+
+    SIGTERM is turned into KeyboardInterrupt, so both stop the same way: the
+    loop threads end, the server closes and the port is free again.
+    """
     import signal
 
-    preset = load_preset(preset_name)
-    if controller:
-        from dataclasses import replace
+    def on_term(*_: Any) -> None:
+        raise KeyboardInterrupt
 
-        preset = replace(preset, controller=controller)
-    if host in ("0.0.0.0", "::"):
-        print(f"stviz: warning: binding to {host} exposes the dashboard to every network this machine is on")
-    dash = Dashboard(preset, host, port)
-    dash.start()
-    print(f"stviz dashboard on {dash.url}  (preset {preset.name}; Ctrl-C stops)", flush=True)
-    stop = threading.Event()
-    with contextlib.suppress(ValueError):  # not in the main thread: no signal handler
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with contextlib.suppress(ValueError):  # not the main thread: no signal handler
+        signal.signal(signal.SIGTERM, on_term)
     try:
-        while not stop.wait(0.5):
-            pass
+        app.start()
+        print(banner, flush=True)
+        while True:
+            time.sleep(0.5)
     except KeyboardInterrupt:
         pass
-    print("stviz: stopping", flush=True)
-    dash.stop()
+    finally:
+        print("stviz: stopping", flush=True)
+        app.stop()
     return 0
 
 
-__all__ = ["Dashboard", "check_port_free", "serve"]
+def warn_if_public(host: str) -> None:
+    if host in ("0.0.0.0", "::", ""):
+        print(f"stviz: warning: binding to {host or 'all addresses'} exposes the dashboard to every network "
+              "this machine is on", flush=True)  # fmt: skip
+
+
+def serve(preset_name: str, host: str, port: int, controller: str | None = None) -> int:
+    """Run the dashboard until Ctrl-C or SIGTERM; returns the exit status."""
+    from dataclasses import replace
+
+    preset = load_preset(preset_name)
+    if controller:
+        preset = replace(preset, controller=controller)
+    warn_if_public(host)
+    dash = Dashboard(preset, host, port)
+    return run_until_stopped(dash, f"stviz dashboard on {dash.url}  (preset {preset.name}; Ctrl-C stops)")
+
+
+__all__ = ["Dashboard", "check_port_free", "run_until_stopped", "serve", "warn_if_public"]

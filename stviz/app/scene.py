@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -60,16 +59,15 @@ def add_quadrotor(
     scene.add_box(f"{name}/arm_x", color, (span, arm["width"] * k, arm["thickness"] * k))
     scene.add_box(f"{name}/arm_y", color, (arm["width"] * k, span, arm["thickness"] * k))
     motor, rotor = g["motor"], g["rotor"]
-    upright = (math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0)  # cylinder axis y -> z
     arm_l = arm_length * scale
     for i, (x, y) in enumerate(((0.0, -arm_l), (-arm_l, 0.0), (0.0, arm_l), (arm_l, 0.0)), start=1):
         scene.add_cylinder(
             f"{name}/motor{i}", motor["radius"] * k, motor["height"] * k, motor["color"],
-            position=(x, y, motor["height"] * k / 2), wxyz=upright,
+            position=(x, y, motor["height"] * k / 2),
         )  # fmt: skip
         scene.add_cylinder(
             f"{name}/rotor{i}", rotor["radius"] * k, rotor["thickness"] * k, rotor["color"],
-            opacity=rotor["opacity"], position=(x, y, rotor["height"] * k), wxyz=upright,
+            opacity=rotor["opacity"], position=(x, y, rotor["height"] * k),
         )  # fmt: skip
     fm = g["front_marker"]
     scene.add_icosphere(f"{name}/front", fm["radius"] * k, fm["color"], position=(arm_l, 0.0, 0.03 * k))

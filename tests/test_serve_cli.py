@@ -1,0 +1,108 @@
+"""`stviz serve` and `stviz replay` as processes: start, answer, stop on a signal, free the port."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+
+import pytest
+
+from tests.browser import free_port
+from tests.conftest import SHARED, run_cli
+
+
+def start(*args: str) -> tuple[subprocess.Popen[str], str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stviz", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ),
+    )
+    end = time.monotonic() + 90
+    assert proc.stdout is not None
+    while time.monotonic() < end:
+        line = proc.stdout.readline()
+        if line.startswith("stviz ") and "http://" in line:  # our banner: ready, signals handled
+            return proc, line[line.index("http://") :].split()[0]
+        if proc.poll() is not None:
+            raise AssertionError(f"exited {proc.returncode}: {proc.stderr.read() if proc.stderr else ''}")
+    proc.kill()
+    raise AssertionError("no URL printed")
+
+
+def port_is_free(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+        return True
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_serve_binds_loopback_answers_and_stops_cleanly(sig):
+    port = free_port()
+    proc, url = start("serve", "--port", str(port))
+    try:
+        assert url == f"http://127.0.0.1:{port}"
+        with urllib.request.urlopen(url, timeout=10) as r:
+            assert r.status == 200 and b"<html" in r.read().lower()
+        proc.send_signal(sig)
+        assert proc.wait(timeout=20) == 0
+        assert "stopping" in proc.stdout.read()
+        assert "Traceback" not in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert port_is_free(port)
+
+
+def test_second_serve_on_a_busy_port_says_so_plainly():
+    port = free_port()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", port))
+        s.listen()
+        res = run_cli("serve", "--port", str(port), timeout=60)
+    assert res.returncode == 2
+    assert f"127.0.0.1:{port} is not available" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_serve_rejects_bad_arguments():
+    for args, words in (
+        (["serve", "--port", "99999"], "--port"),
+        (["serve", "--controller", "lqr"], "unknown controller"),
+        (["serve", "--preset", "nope"], "unknown preset"),
+    ):
+        res = run_cli(*args, timeout=60)
+        assert res.returncode == 2 and words in res.stderr and "Traceback" not in res.stderr
+
+
+def test_replay_summary_prints_json_without_a_server():
+    res = run_cli("replay", str(SHARED / "data" / "px4-sitl-takeoff.ulg"), "--summary")
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["kind"] == "ulg" and 30 < s["duration_s"] < 32
+    assert s["position_enu_range"]["max"][2] > 2.0  # took off to ~2.2 m
+    bad = run_cli("replay", "/nonexistent.tlog", "--summary")
+    assert bad.returncode == 2 and "/nonexistent.tlog" in bad.stderr
+
+
+def test_replay_serves_the_log_and_stops():
+    port = free_port()
+    proc, url = start("replay", str(SHARED / "data" / "vtol-sitl.tlog"), "--port", str(port), "--speed", "5")
+    try:
+        with urllib.request.urlopen(url, timeout=10) as r:
+            assert r.status == 200
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert port_is_free(port)
