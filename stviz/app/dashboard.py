@@ -161,6 +161,7 @@ class Dashboard:
         self._vehicles: dict[str, viser.FrameHandle] = {}
         self._trails: dict[str, Any] = {}
         self._version = -1
+        self._epoch = -1
         self._last_notice = ""
         self._recorder: Any = None
         self._recorded_s = 0.0
@@ -474,6 +475,7 @@ class Dashboard:
                 )
             self._refresh_reference(snap.preset)
         self._version = snap.version
+        self._epoch = snap.epoch
         self._restart_recording()
 
     def _on_preview(self, path: NDArray[np.float64], version: int) -> None:
@@ -499,6 +501,9 @@ class Dashboard:
         if snap.version != self._version:
             self._rebuild_vehicles()
             snap = self.loop.snapshot()
+        elif snap.epoch != self._epoch:  # a reset: same vehicles, fresh trails and recording
+            self._epoch = snap.epoch
+            self._restart_recording()
         with self.server.atomic():
             for f in snap.flights:
                 h = self._vehicles.get(f.name)
@@ -588,9 +593,24 @@ class Dashboard:
 
     # --- recording and export -------------------------------------------------------
     def _restart_recording(self) -> None:
+        """Record the scene from now on (since this reset), dropping the previous recording."""
+        self._discard_recording()
         self._recorder = self.server.get_scene_serializer()
         self._recorded_s = 0.0
         self._last_t = 0.0
+
+    def _discard_recording(self) -> None:
+        """Unregister the current recorder: a registered one keeps every later message (a leak)."""
+        rec, self._recorder = self._recorder, None
+        if rec is None:
+            return
+        ws = self.server._websock_server  # viser has no public "discard"; serialize() is the fallback
+        try:
+            with ws._record_lock:
+                ws._record_handles.remove(rec)
+        except (AttributeError, ValueError):
+            with contextlib.suppress(AssertionError):
+                rec.serialize()
 
     def _record_frame(self, snap: Snapshot) -> None:
         if self._recorder is None or not snap.flights:
@@ -605,7 +625,8 @@ class Dashboard:
             self._restart_recording()
 
     def _take_recording(self) -> Any:
-        rec = self._recorder
+        """The recording so far (to serialize once); recording goes on in a fresh one."""
+        rec, self._recorder = self._recorder, None
         self._restart_recording()
         return rec
 

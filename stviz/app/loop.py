@@ -29,7 +29,7 @@ SPEEDS = (0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
 #: seconds of history in the live plots
 PLOT_WINDOW_S = 20.0
 #: plot samples per simulated second (decimated from the 100 Hz control rate)
-PLOT_RATE_HZ = 50.0
+PLOT_RATE_HZ = 25.0
 #: trail samples per simulated second, and how many are kept
 TRAIL_RATE_HZ = 10.0
 TRAIL_POINTS = 600
@@ -210,7 +210,8 @@ class Snapshot:
     playing: bool
     speed: float
     lag_s: float
-    version: int  #: bumps on reset / preset load / flight set change
+    version: int  #: bumps when the flights are rebuilt (preset, compare, vehicle change)
+    epoch: int  #: bumps on every reset
 
 
 def analyse(preset: Preset, l1: float = 0.0) -> Analysis:
@@ -251,7 +252,9 @@ class SimLoop:
         self.loop_at_end = False
         self.metrics_from = 0.0
         self.periods_stepped = 0  #: control periods advanced since start, across resets
-        self.version = 0
+        self.step_times = RingBuffer(6000, 1)  #: wall seconds per control period, last minute
+        self.version = 0  #: bumps when the set of flights is rebuilt
+        self.epoch = 0  #: bumps on every reset (a new run of the same flights)
         self.lag_s = 0.0
         self._debt = 0.0  #: simulated seconds owed to the wall clock
         self._auto_paused = False  #: paused by the loop (end, divergence), not by a person
@@ -395,13 +398,14 @@ class SimLoop:
             f.sim.preset = self.preset
             f.sim.reset()
             f.clear()
-        self.version += 1
+        self.epoch += 1
 
     # --- stepping -------------------------------------------------------------
     def _step_all(self) -> bool:
         """One control period for every running flight; False when none is running."""
         any_running = False
         self.periods_stepped += 1
+        t0 = time.perf_counter()
         for f in self.flights:
             if f.sim.status != RUNNING:
                 continue
@@ -423,6 +427,7 @@ class SimLoop:
                     self._notify(
                         "info", f"run finished at t = {f.sim.t:.1f} s; press Reset or Play to fly again"
                     )
+        self.step_times.push(np.array([time.perf_counter() - t0]))
         return any_running
 
     def update_metrics(self) -> None:
@@ -544,7 +549,14 @@ class SimLoop:
                     )
                 )
             return Snapshot(
-                self.preset, self.primary, tuple(views), self.playing, self.speed, self.lag_s, self.version
+                self.preset,
+                self.primary,
+                tuple(views),
+                self.playing,
+                self.speed,
+                self.lag_s,
+                self.version,
+                self.epoch,
             )
 
     def lag_percentiles(self) -> dict[str, float]:
