@@ -25,12 +25,34 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from stviz._jit import njit
+from stviz._jit import JIT_ACTIVE, njit
 from stviz.fields import param
+
+
+def _njit_numpy_div(func: Any, inline: str = "never") -> Any:
+    """``njit`` with numpy's float division semantics (x / 0 -> inf or nan, no zero check).
+
+    For the hot array functions (derivative, integrate, mixing): numba's default
+    Python error model checks every division for zero, and the exception path
+    that check needs also keeps numba from pruning the atomic reference counting
+    of every array argument; together ~3x in the RK4 loop. No divisor here is
+    zero for valid parameters and a finite state (n dt > 0, the norm of a unit
+    quaternion, mass, inertia, arm, yaw coefficient > 0); a state gone NaN or
+    infinite is what the simulation's divergence check reports.
+    ``inline="always"`` inlines the function into its compiled callers.
+    """
+    if not JIT_ACTIVE:
+        return func
+    import numba
+
+    return numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline=inline)(func)
+
 
 # --- state layout -------------------------------------------------------------
 #: position (m, world ENU)
@@ -153,19 +175,32 @@ def mix(
     Inverse of the plus-configuration mixing in the module docstring. Clipping
     is what limits the vehicle: a saturated command is not what the plant gets.
     """
+    f = np.empty(4)
+    mix_into(thrust, tau_x, tau_y, tau_z, params, f)
+    return f
+
+
+@_njit_numpy_div
+def mix_into(
+    thrust: float,
+    tau_x: float,
+    tau_y: float,
+    tau_z: float,
+    params: NDArray[np.float64],
+    f: NDArray[np.float64],
+) -> None:
+    """:func:`mix` writing the rotor thrusts into ``f`` (4,) instead of a new array."""
     arm = params[P_ARM]
     d = params[P_YAW]
     fmax = params[P_FMAX]
     a = 0.5 * (thrust + tau_z / d)  # f1 + f3
     b = 0.5 * (thrust - tau_z / d)  # f2 + f4
-    f = np.empty(4)
     f[0] = 0.5 * (a - tau_x / arm)
     f[2] = 0.5 * (a + tau_x / arm)
     f[1] = 0.5 * (b + tau_y / arm)
     f[3] = 0.5 * (b - tau_y / arm)
     for i in range(4):
         f[i] = min(fmax, max(0.0, f[i]))
-    return f
 
 
 @njit
@@ -184,7 +219,7 @@ def rotor_wrench(
 
 
 # --- dynamics -----------------------------------------------------------------
-@njit
+@_njit_numpy_div
 def derivative(
     x: NDArray[np.float64],
     f_cmd: NDArray[np.float64],
@@ -237,7 +272,7 @@ def derivative(
         out[13 + i] = (f_cmd[i] - x[13 + i]) / taum if taum > 0.0 else 0.0
 
 
-@njit
+@_njit_numpy_div
 def integrate(
     x: NDArray[np.float64],
     f_cmd: NDArray[np.float64],
@@ -256,9 +291,6 @@ def integrate(
     so each RK4 stage sees a smooth input and keeps fourth order.
     With no motor lag the rotor thrusts are set to the command at once.
     """
-    if params[P_TAUM] <= 0.0:
-        for i in range(4):
-            x[13 + i] = f_cmd[i]
     k1 = np.empty(17)
     k2 = np.empty(17)
     k3 = np.empty(17)
@@ -266,6 +298,37 @@ def integrate(
     xt = np.empty(17)
     w = np.empty(3)
     td = np.empty(3)
+    integrate_into(x, f_cmd, n_steps, dt, wind0, wind1, tau0, tau1, params, k1, k2, k3, k4, xt, w, td)
+
+
+@partial(_njit_numpy_div, inline="always")
+def integrate_into(
+    x: NDArray[np.float64],
+    f_cmd: NDArray[np.float64],
+    n_steps: int,
+    dt: float,
+    wind0: NDArray[np.float64],
+    wind1: NDArray[np.float64],
+    tau0: NDArray[np.float64],
+    tau1: NDArray[np.float64],
+    params: NDArray[np.float64],
+    k1: NDArray[np.float64],
+    k2: NDArray[np.float64],
+    k3: NDArray[np.float64],
+    k4: NDArray[np.float64],
+    xt: NDArray[np.float64],
+    w: NDArray[np.float64],
+    td: NDArray[np.float64],
+) -> None:
+    """:func:`integrate` with caller-owned scratch: ``k1..k4``, ``xt`` (17,), ``w``, ``td`` (3,).
+
+    For loops that integrate many periods: no allocation, and separate arrays
+    rather than views of one buffer. Inlined into compiled callers: a call
+    costs two atomic reference counts per array argument.
+    """
+    if params[P_TAUM] <= 0.0:
+        for i in range(4):
+            x[13 + i] = f_cmd[i]
     span = n_steps * dt
     for step in range(n_steps):
         for stage in range(4):

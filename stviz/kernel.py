@@ -1,0 +1,930 @@
+"""One compiled control-period kernel for the live path and for batch sweeps.
+
+:func:`control_step` does exactly what :meth:`stviz.sim.Simulation.step` does
+for one control period (reference sample, heading-frame observation, altitude
+and yaw loops, the chosen horizontal law, mixing, RK4 over the period, the
+divergence check), on packed float vectors instead of dataclasses, so that a
+compiled loop can call it. It reuses the compiled laws of
+``stviz.control.laws`` and the plant of ``stviz.model``; the only arithmetic of
+its own is the glue the Python controllers do between those calls (heading
+rotation, ``1/kappa``), written in the same order so that both paths give the
+same floating-point result.
+
+:func:`simulate` is the compiled single-vehicle loop (:func:`run_preset` its
+Python face). :func:`run_batch` flies N vehicles (each its own gains, controller
+and disturbance realisation) with ``numba.prange`` over vehicles and
+accumulates the metrics of ``stviz.analysis.axis_metrics`` on the fly;
+:func:`batch_from_preset` builds its arrays from a preset. All of them step
+through ``_control_step``, the body of :func:`control_step`, with scratch
+arrays they own. Each vehicle runs whole in one thread, its state and scratch
+in L1; a structure-of-arrays layout (vehicles side by side in SIMD lanes) was
+measured no faster, numba indexing it through gathers.
+
+Packed layouts (indices are module constants): the gains vector ``G_*``
+(:func:`pack_gains`), the reference vector ``R_*`` (:func:`pack_reference`), the
+vehicle parameters ``stviz.model.P_*`` (``VehicleParams.as_array``), a trace
+row ``C_*`` (= ``stviz.sim.TRACE_COLUMNS``), metrics ``M_*`` (=
+``stviz.analysis.METRIC_NAMES``). Controller ids are positions in
+``list(stviz.control.REGISTRY)``.
+
+numba's cache keys a compiled function on its own source file only: the
+kernel's cached machine code embeds the laws, the reference and the plant it
+calls, and is not refreshed when ``stviz/model.py``, ``stviz/control/laws.py``
+or ``stviz/reference.py`` change. After editing those, delete
+``stviz/__pycache__/kernel.*`` (``tests/test_kernel.py`` would show the
+mismatch against the reference path).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stviz._jit import JIT_ACTIVE
+from stviz.analysis import METRIC_NAMES, settle_band
+from stviz.control import REGISTRY
+from stviz.control.gains import Gains
+from stviz.control.laws import (
+    SIGMA_X,
+    SIGMA_Y,
+    altitude_thrust,
+    axis_errors,
+    equivalent_term,
+    first_order_smc,
+    pd_axis,
+    sliding_variable,
+    super_twisting,
+    yaw_torque,
+)
+from stviz.disturbance import DisturbanceSeries
+from stviz.model import (
+    P_G,
+    P_IXX,
+    P_IYY,
+    P_MASS,
+    PARAM_SIZE,
+    STATE_SIZE,
+    euler_from_quat,
+    euler_rates,
+    integrate_into,
+    mix_into,
+)
+from stviz.reference import CubicReference, cubic_sample
+
+# The kernel's own functions use numpy's division semantics (no zero checks, as
+# stviz.model's RK4 loop does): without the exception path numba prunes the
+# atomic reference counting of array arguments. No fastmath anywhere: results
+# must equal the reference path's to the last bit.
+if JIT_ACTIVE:
+    import numba
+
+    prange = numba.prange
+
+    def _kjit(func: Any) -> Any:
+        return numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")(func)
+
+    def _kjit_inline(func: Any) -> Any:
+        # inlined into compiled callers: a call costs two atomic reference counts per array argument
+        return numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")(func)
+
+    def _kjit_parallel(func: Any) -> Any:
+        return numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", parallel=True)(func)
+
+else:  # pragma: no cover - exercised with STVIZ_JIT=0
+    prange = range
+
+    def _kjit(func: Any) -> Any:
+        return func
+
+    _kjit_parallel = _kjit
+    _kjit_inline = _kjit
+
+
+# --- controller ids -------------------------------------------------------------
+#: controller names in id order (= ``list(stviz.control.REGISTRY)``)
+CONTROLLERS = ("pd", "super-twisting", "smc-sign", "smc-tanh")
+CTRL_PD, CTRL_ST, CTRL_SMC_SIGN, CTRL_SMC_TANH = range(4)
+if tuple(REGISTRY) != CONTROLLERS:  # the compiled branches below are written for this order
+    raise ImportError(f"stviz.kernel expects controllers {CONTROLLERS}, the registry has {tuple(REGISTRY)}")
+
+
+def controller_id(name: str) -> int:
+    """Kernel id of a registered controller name."""
+    try:
+        return CONTROLLERS.index(name)
+    except ValueError:
+        raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(CONTROLLERS)}") from None
+
+
+# --- packed gains ---------------------------------------------------------------
+# super-twisting surface and gains per axis (the surface is also the s diagnostic)
+G_STX_K1, G_STX_K2, G_STX_K3, G_STX_G1, G_STX_G2 = range(0, 5)
+G_STY_K1, G_STY_K2, G_STY_K3, G_STY_G1, G_STY_G2 = range(5, 10)
+# first-order sliding mode
+G_SMCX_GAIN, G_SMCX_EPS, G_SMCY_GAIN, G_SMCY_EPS = range(10, 14)
+# cascade PD: outer per axis, inner attitude loop; max tilt in rad (converted once)
+G_PDX_KP, G_PDX_KD, G_PDY_KP, G_PDY_KD, G_PDA_KP, G_PDA_KD, G_PDA_MAX_TILT = range(14, 21)
+# altitude (eq 12) and yaw (eq 14)
+G_ALT_KP, G_ALT_KD, G_YAW_A1, G_YAW_A2 = range(21, 25)
+GAINS_SIZE = 25
+
+
+def pack_gains(gains: Gains) -> NDArray[np.float64]:
+    """Gains -> flat float vector (GAINS_SIZE,) indexed by ``G_*``."""
+    g = np.empty(GAINS_SIZE)
+    st, smc, pd = gains.super_twisting, gains.smc, gains.pd
+    g[G_STX_K1 : G_STX_G2 + 1] = st.x.k1, st.x.k2, st.x.k3, st.x.g1, st.x.g2
+    g[G_STY_K1 : G_STY_G2 + 1] = st.y.k1, st.y.k2, st.y.k3, st.y.g1, st.y.g2
+    g[G_SMCX_GAIN], g[G_SMCX_EPS] = smc.x.gain, smc.x.eps
+    g[G_SMCY_GAIN], g[G_SMCY_EPS] = smc.y.gain, smc.y.eps
+    g[G_PDX_KP], g[G_PDX_KD] = pd.x.kp, pd.x.kd
+    g[G_PDY_KP], g[G_PDY_KD] = pd.y.kp, pd.y.kd
+    g[G_PDA_KP], g[G_PDA_KD] = pd.attitude.kp, pd.attitude.kd
+    g[G_PDA_MAX_TILT] = math.radians(pd.attitude.max_tilt_deg)  # as stviz.control.pd does
+    g[G_ALT_KP], g[G_ALT_KD] = gains.altitude.kp, gains.altitude.kd
+    g[G_YAW_A1], g[G_YAW_A2] = gains.yaw.a1, gains.yaw.a2
+    return g
+
+
+# --- packed reference -----------------------------------------------------------
+R_A2X, R_A2Y, R_A3X, R_A3Y, R_TEND, R_ALT, R_YAW, R_X0, R_Y0 = range(9)
+REF_SIZE = 9
+
+
+def pack_reference(ref: CubicReference) -> NDArray[np.float64]:
+    """CubicReference -> flat float vector (REF_SIZE,) indexed by ``R_*`` (t_end may be inf)."""
+    r = np.empty(REF_SIZE)
+    r[R_A2X], r[R_A2Y] = ref.a2
+    r[R_A3X], r[R_A3Y] = ref.a3
+    r[R_TEND] = ref.t_end
+    r[R_ALT] = ref.altitude
+    r[R_YAW] = ref.yaw
+    r[R_X0], r[R_Y0] = ref.start
+    return r
+
+
+# --- trace row (same columns as stviz.sim.TRACE_COLUMNS; a test holds them equal) --
+KERNEL_COLUMNS = (
+    "t",
+    "x", "y", "z",
+    "x_ref", "y_ref", "z_ref",
+    "vx", "vy", "vz",
+    "roll", "pitch", "yaw",
+    "p", "q", "r",
+    "thrust", "tau_x", "tau_y", "tau_z",
+    "s_x", "s_y",
+    "f1", "f2", "f3", "f4",
+    "wind_x", "wind_y", "wind_z",
+    "dist_x", "dist_y",
+)  # fmt: skip
+C_T, C_X, C_Y, C_Z, C_XREF, C_YREF, C_ZREF, C_VX, C_VY, C_VZ = range(10)
+C_ROLL, C_PITCH, C_YAW, C_P, C_Q, C_R, C_THRUST, C_TAUX, C_TAUY, C_TAUZ = range(10, 20)
+C_SX, C_SY, C_F1, C_WINDX, C_DISTX = 20, 21, 22, 26, 29
+ROW_SIZE = 31
+
+#: controller state: the super-twisting integral w per axis (x, y)
+CSTATE_SIZE = 2
+
+# --- divergence (the thresholds and order of stviz.sim.Simulation._check) ---------
+MAX_TILT_DEG = 85.0
+MAX_RATE = 60.0
+MAX_ERROR = 100.0
+_COS_MAX_TILT = math.cos(math.radians(MAX_TILT_DEG))
+DIV_NONE, DIV_NONFINITE, DIV_TILT, DIV_RATE, DIV_ERROR = range(5)
+DIVERGENCE_REASONS = {
+    DIV_NONFINITE: "the state became NaN or infinite",
+    DIV_TILT: f"tilt exceeded {MAX_TILT_DEG:.0f} deg (loss of control)",
+    DIV_RATE: f"body rate exceeded {MAX_RATE:.0f} rad/s",
+    DIV_ERROR: f"tracking error exceeded {MAX_ERROR:.0f} m",
+}
+
+
+@_kjit_inline
+def check_state(x: NDArray[np.float64], ref_x: float, ref_y: float, ref_z: float) -> int:
+    """Divergence code of state ``x`` against the reference position (``DIV_*``; 0 = fine)."""
+    for i in range(x.size):
+        if not math.isfinite(x[i]):
+            return DIV_NONFINITE
+    cos_tilt = 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8])
+    if cos_tilt < _COS_MAX_TILT:
+        return DIV_TILT
+    if max(abs(x[10]), abs(x[11]), abs(x[12])) > MAX_RATE:
+        return DIV_RATE
+    dx, dy, dz = x[0] - ref_x, x[1] - ref_y, x[2] - ref_z
+    if math.sqrt(dx * dx + dy * dy + dz * dz) > MAX_ERROR:
+        return DIV_ERROR
+    return DIV_NONE
+
+
+# --- the step ---------------------------------------------------------------------
+@_kjit
+def control_step(
+    x: NDArray[np.float64],
+    cstate: NDArray[np.float64],
+    ctrl_id: int,
+    G: NDArray[np.float64],
+    P: NDArray[np.float64],
+    R: NDArray[np.float64],
+    k: int,
+    period: float,
+    substeps: int,
+    dt: float,
+    wind0: NDArray[np.float64],
+    wind1: NDArray[np.float64],
+    tau0: NDArray[np.float64],
+    tau1: NDArray[np.float64],
+    row_out: NDArray[np.float64],
+) -> int:
+    """One control period from control instant ``k``: what ``Simulation.step()`` does.
+
+    Samples the reference at t = k * period, computes the command for state ``x``
+    (17,) with controller ``ctrl_id`` (``CTRL_*``), writes the trace row
+    (ROW_SIZE,) of that instant into ``row_out``, integrates ``x`` in place over
+    the period (``substeps`` RK4 steps of ``dt``, wind and matched torque going
+    linearly from ``*0`` to ``*1``) and updates the controller state ``cstate``
+    (CSTATE_SIZE,) in place. Returns the divergence code (``DIV_*``) of the new
+    state: nonzero means the run diverged at t = (k + 1) * period.
+
+    Allocates its scratch (a few small arrays) on every call; the compiled loops
+    :func:`simulate` and :func:`run_batch` call the same :func:`_control_step`
+    with scratch they own.
+    """
+    return _control_step(
+        x, cstate, ctrl_id, G, P, R, k, period, substeps, dt, wind0, wind1, tau0, tau1, row_out,
+        np.empty(4), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE),
+        np.empty(STATE_SIZE), np.empty(3), np.empty(3),
+    )  # fmt: skip
+
+
+@_kjit_inline
+def _control_step(
+    x: NDArray[np.float64],
+    cstate: NDArray[np.float64],
+    ctrl_id: int,
+    G: NDArray[np.float64],
+    P: NDArray[np.float64],
+    R: NDArray[np.float64],
+    k: int,
+    period: float,
+    substeps: int,
+    dt: float,
+    wind0: NDArray[np.float64],
+    wind1: NDArray[np.float64],
+    tau0: NDArray[np.float64],
+    tau1: NDArray[np.float64],
+    row_out: NDArray[np.float64],
+    f_cmd: NDArray[np.float64],
+    k1: NDArray[np.float64],
+    k2: NDArray[np.float64],
+    k3: NDArray[np.float64],
+    k4: NDArray[np.float64],
+    xt: NDArray[np.float64],
+    w: NDArray[np.float64],
+    td: NDArray[np.float64],
+) -> int:
+    """:func:`control_step` with caller-owned scratch: ``f_cmd`` (4,) and ``stviz.model.integrate_into``'s."""
+    t = k * period
+    g = P[P_G]
+    # reference (stviz.reference.CubicReference.sample)
+    rx, rdx, rddx, rdddx = cubic_sample(t, R[R_X0], R[R_A2X], R[R_A3X], R[R_TEND])
+    ry, rdy, rddy, rdddy = cubic_sample(t, R[R_Y0], R[R_A2Y], R[R_A3Y], R[R_TEND])
+    rz = R[R_ALT]
+
+    # observation in the heading frame (stviz.control.base.observe)
+    roll, pitch, yaw = euler_from_quat(x[6], x[7], x[8], x[9])
+    droll, dpitch, dyaw = euler_rates(roll, pitch, x[10], x[11], x[12])
+    c, s = math.cos(yaw), math.sin(yaw)
+    vx, vy = x[0] - rx, x[1] - ry
+    ep0, ep1 = c * vx + s * vy, -s * vx + c * vy
+    vx, vy = x[3] - rdx, x[4] - rdy
+    ev0, ev1 = c * vx + s * vy, -s * vx + c * vy
+    ra0, ra1 = c * rddx + s * rddy, -s * rddx + c * rddy
+    rj0, rj1 = c * rdddx + s * rdddy, -s * rdddx + c * rdddy
+    ex1, ex2, ex3, ex4 = axis_errors(SIGMA_X, g, ep0, ev0, pitch, dpitch, 0.0, 0.0, ra0, rj0)
+    ey1, ey2, ey3, ey4 = axis_errors(SIGMA_Y, g, ep1, ev1, roll, droll, 0.0, 0.0, ra1, rj1)
+
+    # common loops (stviz.control.base.Controller.update)
+    thrust = altitude_thrust(P[P_MASS], g, x[2], x[5], rz, G[G_ALT_KP], G[G_ALT_KD], roll, pitch)
+    tau_z = yaw_torque(G[G_YAW_A1], G[G_YAW_A2], yaw, dyaw, R[R_YAW])
+    kx1, kx2, kx3 = G[G_STX_K1], G[G_STX_K2], G[G_STX_K3]
+    ky1, ky2, ky3 = G[G_STY_K1], G[G_STY_K2], G[G_STY_K3]
+    s_x = sliding_variable(ex1, ex2, ex3, ex4, kx1, kx2, kx3)
+    s_y = sliding_variable(ey1, ey2, ey3, ey4, ky1, ky2, ky3)
+
+    # horizontal law: (x-axis torque on pitch, y-axis torque on roll)
+    if ctrl_id == CTRL_PD:
+        akp, akd, tilt = G[G_PDA_KP], G[G_PDA_KD], G[G_PDA_MAX_TILT]
+        tau_xaxis = pd_axis(
+            SIGMA_X, g, P[P_IYY], ex1, ex2, ra0, pitch, dpitch, G[G_PDX_KP], G[G_PDX_KD], akp, akd, tilt
+        )
+        tau_yaxis = pd_axis(
+            SIGMA_Y, g, P[P_IXX], ey1, ey2, ra1, roll, droll, G[G_PDY_KP], G[G_PDY_KD], akp, akd, tilt
+        )
+    else:
+        kappa_x = SIGMA_X * g / P[P_IYY]
+        kappa_y = SIGMA_Y * g / P[P_IXX]
+        if ctrl_id == CTRL_ST:
+            nu_x, cstate[0] = super_twisting(s_x, G[G_STX_G1], G[G_STX_G2], cstate[0], period)
+            nu_y, cstate[1] = super_twisting(s_y, G[G_STY_G1], G[G_STY_G2], cstate[1], period)
+        else:
+            smooth = ctrl_id == CTRL_SMC_TANH
+            nu_x = first_order_smc(s_x, G[G_SMCX_GAIN], G[G_SMCX_EPS] if smooth else 0.0)
+            nu_y = first_order_smc(s_y, G[G_SMCY_GAIN], G[G_SMCY_EPS] if smooth else 0.0)
+        tau_xaxis = (-equivalent_term(ex2, ex3, ex4, kx1, kx2, kx3) + nu_x) / kappa_x
+        tau_yaxis = (-equivalent_term(ey2, ey3, ey4, ky1, ky2, ky3) + nu_y) / kappa_y
+
+    mix_into(thrust, tau_yaxis, tau_xaxis, tau_z, P, f_cmd)
+
+    # the trace row of this instant (stviz.sim.Simulation._row)
+    row_out[C_T] = t
+    row_out[C_X], row_out[C_Y], row_out[C_Z] = x[0], x[1], x[2]
+    row_out[C_XREF], row_out[C_YREF], row_out[C_ZREF] = rx, ry, rz
+    row_out[C_VX], row_out[C_VY], row_out[C_VZ] = x[3], x[4], x[5]
+    row_out[C_ROLL], row_out[C_PITCH], row_out[C_YAW] = roll, pitch, yaw
+    row_out[C_P], row_out[C_Q], row_out[C_R] = x[10], x[11], x[12]
+    row_out[C_THRUST] = thrust
+    row_out[C_TAUX], row_out[C_TAUY], row_out[C_TAUZ] = tau_yaxis, tau_xaxis, tau_z
+    row_out[C_SX], row_out[C_SY] = s_x, s_y
+    for i in range(4):
+        row_out[C_F1 + i] = f_cmd[i]
+    for i in range(3):
+        row_out[C_WINDX + i] = wind0[i]
+    row_out[C_DISTX], row_out[C_DISTX + 1] = tau0[0], tau0[1]
+
+    integrate_into(x, f_cmd, substeps, dt, wind0, wind1, tau0, tau1, P, k1, k2, k3, k4, xt, w, td)
+    return check_state(x, rx, ry, rz)
+
+
+@_kjit_inline
+def _load_rows(
+    src: NDArray[np.float64],
+    k: int,
+    a: NDArray[np.float64],
+    b: NDArray[np.float64],
+) -> None:
+    """a = src[k], b = src[k + 1] for a (K, 3) series, both held at its last row (DisturbanceSeries.at).
+
+    Copies instead of taking views: a view costs two atomic reference counts.
+    """
+    last = src.shape[0] - 1
+    k0 = min(k, last)
+    k1 = min(k + 1, last)
+    for i in range(3):
+        a[i] = src[k0, i]
+        b[i] = src[k1, i]
+
+
+# --- a whole run, one vehicle -----------------------------------------------------
+@_kjit
+def simulate(
+    x: NDArray[np.float64],
+    cstate: NDArray[np.float64],
+    ctrl_id: int,
+    G: NDArray[np.float64],
+    P: NDArray[np.float64],
+    R: NDArray[np.float64],
+    period: float,
+    substeps: int,
+    dt: float,
+    wind: NDArray[np.float64],
+    tau: NDArray[np.float64],
+    trace_out: NDArray[np.float64],
+) -> tuple[int, int]:
+    """Fly ``trace_out.shape[0]`` control periods (or until divergence), one trace row each.
+
+    ``wind``, ``tau`` (K, 3): m/s and N m at the control instants (held past the
+    end, as ``DisturbanceSeries.at``). Returns (rows written, divergence code).
+    """
+    row = np.empty(ROW_SIZE)
+    w0, w1, t0, t1 = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    f_cmd = np.empty(4)
+    k1, k2, k3, k4, xt = (
+        np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE),
+    )  # fmt: skip
+    w, td = np.empty(3), np.empty(3)
+    for k in range(trace_out.shape[0]):
+        _load_rows(wind, k, w0, w1)
+        _load_rows(tau, k, t0, t1)
+        code = _control_step(
+            x, cstate, ctrl_id, G, P, R, k, period, substeps, dt, w0, w1, t0, t1, row,
+            f_cmd, k1, k2, k3, k4, xt, w, td,
+        )  # fmt: skip
+        for i in range(ROW_SIZE):
+            trace_out[k, i] = row[i]
+        if code != DIV_NONE:
+            return k + 1, code
+    return trace_out.shape[0], DIV_NONE
+
+
+# --- metrics, accumulated on the fly (stviz.analysis.axis_metrics) -------------------
+#: metric indices, in the order of stviz.analysis.METRIC_NAMES
+M_RMSE, M_IAE, M_ISE, M_MAX_ABS, M_FINAL_ABS, M_SETTLING, M_EFFORT, M_CHATTERING = range(8)
+N_METRICS = 8
+_METRICS = ("rmse", "iae", "ise", "max_abs", "final_abs", "settling_time", "effort", "chattering")
+if tuple(METRIC_NAMES) != _METRICS:  # pragma: no cover - a layout change must be mirrored here
+    raise ImportError("stviz.kernel's M_* constants no longer match stviz.analysis.METRIC_NAMES")
+
+# accumulator slots per axis
+_A_N, _A_T0, _A_T1, _A_SE2, _A_SAE, _A_MAX, _A_LAST, _A_SU2, _A_SDU, _A_UPREV, _A_OUT, _A_TSETTLE = range(12)
+_A_SIZE = 12
+
+
+@_kjit
+def _acc_reset(acc: NDArray[np.float64]) -> None:
+    for i in range(_A_SIZE):
+        acc[i] = 0.0
+    acc[_A_TSETTLE] = np.nan
+
+
+@_kjit_inline
+def _accumulate(acc: NDArray[np.float64], t: float, e: float, u: float, band: float, t_next: float) -> None:
+    """Add one control-rate sample (time t s, error e m, torque u N m) to one axis's sums.
+
+    ``t_next`` is the time of the next sample: where |e| has been inside ``band``
+    since, if this sample is the last one outside.
+    """
+    n = acc[_A_N]
+    ae = abs(e)
+    if n == 0.0:
+        acc[_A_T0] = t
+        acc[_A_MAX] = ae
+    else:
+        if n == 1.0:
+            acc[_A_T1] = t
+        acc[_A_SDU] += abs(u - acc[_A_UPREV])
+        if ae > acc[_A_MAX]:
+            acc[_A_MAX] = ae
+    acc[_A_SE2] += e * e
+    acc[_A_SAE] += ae
+    acc[_A_LAST] = ae
+    acc[_A_SU2] += u * u
+    acc[_A_UPREV] = u
+    if ae > band:
+        acc[_A_OUT] = 1.0
+        acc[_A_TSETTLE] = t_next
+    else:
+        acc[_A_OUT] = 0.0
+    acc[_A_N] = n + 1.0
+
+
+@_kjit
+def _finish(acc: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+    """Metrics (N_METRICS,) from one axis's sums; NaN where axis_metrics gives NaN or None."""
+    n = acc[_A_N]
+    if n == 0.0:
+        for i in range(N_METRICS):
+            out[i] = np.nan
+        return
+    dt = acc[_A_T1] - acc[_A_T0] if n > 1.0 else 0.0
+    span = max(dt * n, 1e-12)
+    out[M_RMSE] = math.sqrt(acc[_A_SE2] / n)
+    out[M_IAE] = acc[_A_SAE] * dt
+    out[M_ISE] = acc[_A_SE2] * dt
+    out[M_MAX_ABS] = acc[_A_MAX]
+    out[M_FINAL_ABS] = acc[_A_LAST]
+    if acc[_A_OUT] != 0.0:
+        out[M_SETTLING] = np.nan  # outside the band at the last sample: never settles
+    elif math.isnan(acc[_A_TSETTLE]):
+        out[M_SETTLING] = acc[_A_T0]  # never outside
+    else:
+        out[M_SETTLING] = acc[_A_TSETTLE]
+    out[M_EFFORT] = acc[_A_SU2] * dt
+    out[M_CHATTERING] = acc[_A_SDU] / span
+
+
+@_kjit
+def _fly_vehicle(
+    x: NDArray[np.float64],
+    ctrl_id: int,
+    G: NDArray[np.float64],
+    P: NDArray[np.float64],
+    R: NDArray[np.float64],
+    wind: NDArray[np.float64],
+    tau: NDArray[np.float64],
+    period: float,
+    substeps: int,
+    dt: float,
+    n_steps: int,
+    metrics_from: float,
+    band_x: float,
+    band_y: float,
+    metrics_out: NDArray[np.float64],
+) -> tuple[int, int]:
+    """One vehicle of a batch: fly ``x`` (17,) in place, metrics (2, N_METRICS) into ``metrics_out``.
+
+    Returns (control steps flown, divergence code).
+    """
+    cstate = np.zeros(CSTATE_SIZE)
+    row = np.empty(ROW_SIZE)
+    w0, w1, t0, t1 = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    f_cmd = np.empty(4)
+    k1, k2, k3, k4, xt = (
+        np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE),
+    )  # fmt: skip
+    w, td = np.empty(3), np.empty(3)
+    acc_x, acc_y = np.empty(_A_SIZE), np.empty(_A_SIZE)
+    _acc_reset(acc_x)
+    _acc_reset(acc_y)
+    start = metrics_from - 1e-12  # the window of stviz.analysis.axis_metrics
+    steps, code = n_steps, DIV_NONE
+    for k in range(n_steps):
+        _load_rows(wind, k, w0, w1)
+        _load_rows(tau, k, t0, t1)
+        code = _control_step(
+            x, cstate, ctrl_id, G, P, R, k, period, substeps, dt, w0, w1, t0, t1, row,
+            f_cmd, k1, k2, k3, k4, xt, w, td,
+        )  # fmt: skip
+        t = row[C_T]
+        if t >= start:
+            t_next = (k + 1) * period
+            _accumulate(acc_x, t, row[C_X] - row[C_XREF], row[C_TAUY], band_x, t_next)
+            _accumulate(acc_y, t, row[C_Y] - row[C_YREF], row[C_TAUX], band_y, t_next)
+        if code != DIV_NONE:
+            steps = k + 1
+            break
+    _finish(acc_x, metrics_out[0])
+    _finish(acc_y, metrics_out[1])
+    return steps, code
+
+
+@_kjit_parallel
+def _run_batch(
+    x0: NDArray[np.float64],
+    G: NDArray[np.float64],
+    ctrl: NDArray[np.int64],
+    P: NDArray[np.float64],
+    R: NDArray[np.float64],
+    wind: NDArray[np.float64],
+    wind_idx: NDArray[np.int64],
+    tau: NDArray[np.float64],
+    tau_idx: NDArray[np.int64],
+    period: float,
+    substeps: int,
+    dt: float,
+    n_steps: int,
+    metrics_from: float,
+    bands: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    """The compiled core of :func:`run_batch` (arrays already per vehicle and checked)."""
+    n = x0.shape[0]
+    metrics = np.empty((n, 2, N_METRICS))
+    div_time = np.full(n, np.nan)
+    div_code = np.zeros(n, dtype=np.int64)
+    final = np.empty((n, STATE_SIZE))
+    for v in prange(n):
+        x = x0[v].copy()
+        steps, code = _fly_vehicle(
+            x, ctrl[v], G[v], P[v], R[v], wind[wind_idx[v]], tau[tau_idx[v]], period, substeps, dt,
+            n_steps, metrics_from, bands[v, 0], bands[v, 1], metrics[v],
+        )  # fmt: skip
+        if code != DIV_NONE:
+            div_code[v] = code
+            div_time[v] = steps * period
+        final[v] = x
+    return metrics, div_time, div_code, final
+
+
+# --- Python side ------------------------------------------------------------------
+def run_batch(
+    x0: NDArray[np.float64],
+    G: NDArray[np.float64],
+    ctrl: NDArray[np.int64] | int,
+    P: NDArray[np.float64],
+    R: NDArray[np.float64],
+    wind: NDArray[np.float64],
+    wind_idx: NDArray[np.int64],
+    tau: NDArray[np.float64],
+    tau_idx: NDArray[np.int64] | None,
+    period: float,
+    substeps: int,
+    dt: float,
+    n_steps: int,
+    metrics_from: float,
+    bands: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    """Fly N vehicles through :func:`control_step`'s code, in parallel over vehicles (``numba.prange``).
+
+    N is ``len(wind_idx)``. Per vehicle: ``x0`` (N, 17) initial state, ``G`` (N,
+    GAINS_SIZE) gains, ``ctrl`` (N,) controller id, ``P`` (N, PARAM_SIZE) vehicle,
+    ``R`` (N, REF_SIZE) reference, ``bands`` (N, 2) settling bands m (x, y); each
+    may also be given once, for every vehicle (``x0`` (17,), ``G`` (GAINS_SIZE,),
+    ``ctrl`` an int, ...). ``wind`` (S, K, 3) m/s at the control instants, vehicle
+    v flies ``wind[wind_idx[v]]``; ``tau`` (K, 3) N m for every vehicle, or
+    (T, K, 3) with ``tau_idx`` (N,). ``n_steps`` control periods of ``period`` s,
+    each ``substeps`` RK4 steps of ``dt`` s.
+
+    A vehicle stops at divergence; its metrics then cover the rows up to it, as
+    ``stviz.results.compute_metrics`` of a diverged ``Simulation`` does.
+
+    Returns ``metrics`` (N, 2, N_METRICS), x then y, over the samples with
+    t >= metrics_from (indices ``M_*``; a settling time never reached is NaN),
+    ``div_time`` (N,) s or NaN, ``div_code`` (N,) ``DIV_*``, ``final_state`` (N, 17).
+    """
+    wind_idx = np.ascontiguousarray(wind_idx, dtype=np.int64)
+    n = wind_idx.shape[0]
+
+    def per_vehicle(a: Any, width: int, dtype: type = np.float64) -> NDArray[Any]:
+        a = np.asarray(a, dtype=dtype)
+        if a.ndim == 1:
+            a = np.broadcast_to(a, (n, width))
+        if a.shape != (n, width):
+            raise ValueError(f"expected shape ({n}, {width}) or ({width},), got {a.shape}")
+        return np.ascontiguousarray(a)
+
+    ctrl_arr = np.ascontiguousarray(np.broadcast_to(np.asarray(ctrl, dtype=np.int64), (n,)))
+    if np.any((ctrl_arr < 0) | (ctrl_arr >= len(CONTROLLERS))):
+        raise ValueError(f"controller ids must be in 0..{len(CONTROLLERS) - 1}")
+    wind = np.ascontiguousarray(wind, dtype=np.float64)
+    tau = np.ascontiguousarray(tau, dtype=np.float64)
+    if tau.ndim == 2:
+        tau = tau[None]
+        tau_idx = np.zeros(n, dtype=np.int64)
+    elif tau_idx is None:
+        raise ValueError("tau of shape (T, K, 3) needs tau_idx")
+    tau_idx = np.ascontiguousarray(tau_idx, dtype=np.int64)
+    if wind.ndim != 3 or wind.shape[2] != 3 or tau.shape[2] != 3:
+        raise ValueError("wind must be (S, K, 3) and tau (K, 3) or (T, K, 3)")
+    for name, idx, size in (("wind_idx", wind_idx, wind.shape[0]), ("tau_idx", tau_idx, tau.shape[0])):
+        if idx.shape != (n,) or (n and (idx.min() < 0 or idx.max() >= size)):
+            raise ValueError(f"{name}: {n} indices in 0..{size - 1} expected")
+    return _run_batch(  # type: ignore[no-any-return]
+        per_vehicle(x0, STATE_SIZE),
+        per_vehicle(G, GAINS_SIZE),
+        ctrl_arr,
+        per_vehicle(P, PARAM_SIZE),
+        per_vehicle(R, REF_SIZE),
+        wind,
+        wind_idx,
+        tau,
+        tau_idx,
+        float(period),
+        int(substeps),
+        float(dt),
+        int(n_steps),
+        float(metrics_from),
+        per_vehicle(bands, 2),
+    )
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Who vehicle i of a batch is: its controller, its gain overrides and its wind seed."""
+
+    controller: str
+    overrides: tuple[str, ...]
+    seed: int
+
+
+@dataclass
+class BatchSpec:
+    """The arrays :func:`run_batch` takes, plus who each vehicle is (``vehicles``).
+
+    Shapes: ``x0`` (N, 17); ``gains`` (N, GAINS_SIZE); ``ctrl`` (N,); ``params``
+    (N, PARAM_SIZE); ``ref`` (N, REF_SIZE); ``wind`` (S, K, 3) m/s, one draw per
+    distinct seed; ``wind_idx`` (N,); ``tau`` (K, 3) N m, the matched torque
+    (it does not depend on the seed); ``bands`` (N, 2) m.
+    """
+
+    x0: NDArray[np.float64]
+    gains: NDArray[np.float64]
+    ctrl: NDArray[np.int64]
+    params: NDArray[np.float64]
+    ref: NDArray[np.float64]
+    wind: NDArray[np.float64]
+    wind_idx: NDArray[np.int64]
+    tau: NDArray[np.float64]
+    period: float
+    substeps: int
+    dt: float
+    n_steps: int
+    bands: NDArray[np.float64]
+    vehicles: list[Vehicle]
+
+    @property
+    def size(self) -> int:
+        return len(self.vehicles)
+
+    def run(self, metrics_from: float = 0.0) -> BatchResult:
+        """Fly every vehicle; metrics over t >= ``metrics_from`` s."""
+        metrics, div_time, div_code, final = run_batch(
+            self.x0,
+            self.gains,
+            self.ctrl,
+            self.params,
+            self.ref,
+            self.wind,
+            self.wind_idx,
+            self.tau,
+            None,
+            self.period,
+            self.substeps,
+            self.dt,
+            self.n_steps,
+            metrics_from,
+            self.bands,
+        )
+        return BatchResult(self.vehicles, metrics, div_time, div_code, final)
+
+
+@dataclass
+class BatchResult:
+    """Per-vehicle results of :meth:`BatchSpec.run`.
+
+    ``metrics`` (N, 2, N_METRICS) for x then y (``M_*``, NaN settling = never);
+    ``div_time`` (N,) s, NaN if the vehicle did not diverge; ``div_code`` (N,)
+    ``DIV_*``; ``final_state`` (N, 17).
+    """
+
+    vehicles: list[Vehicle]
+    metrics: NDArray[np.float64]
+    div_time: NDArray[np.float64]
+    div_code: NDArray[np.int64]
+    final_state: NDArray[np.float64]
+
+    def metric(self, name: str, axis: str) -> NDArray[np.float64]:
+        """One metric (a name of ``METRIC_NAMES``) of one axis ('x' or 'y') for every vehicle."""
+        return self.metrics[:, "xy".index(axis), METRIC_NAMES.index(name)]
+
+    def metrics_of(self, i: int) -> dict[str, dict[str, float | None]]:
+        """Vehicle i's metrics as ``{axis: AxisMetrics.as_dict()}`` (None for NaN)."""
+        return {
+            axis: {
+                name: (None if math.isnan(v) else float(v))
+                for name, v in zip(METRIC_NAMES, self.metrics[i, a], strict=True)
+            }
+            for a, axis in enumerate("xy")
+        }
+
+
+_GAIN_TABLES = ("super_twisting", "smc", "pd", "altitude", "yaw")
+
+
+def _gains_with(preset: Any, overrides: Sequence[str]) -> Gains:
+    """The preset's gains with ``--set``-style overrides on gain tables, validated as ``--set`` is."""
+    from stviz.presets import apply_overrides, preset_from_dict, to_toml
+
+    for item in overrides:
+        if item.split("=", 1)[0].strip().split(".")[0] not in _GAIN_TABLES:
+            raise ValueError(f"gain override {item!r}: only {', '.join(_GAIN_TABLES)} keys vary in a batch")
+    table = apply_overrides(tomllib.loads(to_toml(preset)), list(overrides))
+    return preset_from_dict(table, f"{preset.name} (gain overrides)").gains
+
+
+def batch_from_preset(
+    preset: Any,
+    controllers: str | Sequence[str] = "all",
+    gain_overrides: Sequence[str | Sequence[str] | Gains | None] | None = None,
+    seeds: Sequence[int] | None = None,
+    grid: bool = True,
+) -> BatchSpec:
+    """Batch arrays for ``preset`` (a ``stviz.presets.Preset``): controllers x gain variants x seeds.
+
+    ``controllers``: ``"all"``, one name or a list of names. ``gain_overrides``:
+    the gain variants, each a ``--set`` string on a gain table
+    (``"super_twisting.x.L=8"``), a list of them, a ``Gains``, or None (the
+    preset's own gains); default: one variant, the preset's. ``seeds``: wind
+    seeds; default: the preset's ``sim.seed``. With ``grid`` every combination
+    flies, controller-major, then gains, then seed; without, the three lists are
+    zipped (a list of length 1 goes with every vehicle). Each distinct seed is one
+    ``DisturbanceSeries.generate`` draw of the preset's wind, shared by every
+    vehicle with that seed whatever its controller or gains (one seed, one wind).
+    """
+    if isinstance(controllers, str):
+        names = list(CONTROLLERS) if controllers == "all" else [controllers]
+    else:
+        names = list(controllers)
+    for name in names:
+        controller_id(name)
+    variants = list(gain_overrides) if gain_overrides else [None]
+    seed_list = [int(s) for s in seeds] if seeds is not None else [int(preset.sim.seed)]
+    if not names or not seed_list:
+        raise ValueError("a batch needs at least one controller and one seed")
+    if grid:
+        combos = list(itertools.product(range(len(names)), range(len(variants)), range(len(seed_list))))
+    else:
+        n = max(len(names), len(variants), len(seed_list))
+        for label, seq in (("controllers", names), ("gain_overrides", variants), ("seeds", seed_list)):
+            if len(seq) not in (1, n):
+                raise ValueError(f"{label}: {len(seq)} entries; zipped lists need 1 or {n}")
+        combos = [
+            (i if len(names) > 1 else 0, i if len(variants) > 1 else 0, i if len(seed_list) > 1 else 0)
+            for i in range(n)
+        ]
+
+    packed, labels = [], []
+    for var in variants:
+        if var is None:
+            packed.append(pack_gains(preset.gains))
+            labels.append(())
+        elif isinstance(var, Gains):
+            packed.append(pack_gains(var))
+            labels.append(("<Gains>",))
+        else:
+            items = (var,) if isinstance(var, str) else tuple(var)
+            packed.append(pack_gains(_gains_with(preset, items)))
+            labels.append(items)
+
+    s = preset.sim
+    distinct = list(dict.fromkeys(seed_list))
+    series = [
+        DisturbanceSeries.generate(preset.wind, preset.matched, s.duration, s.control_period, seed)
+        for seed in distinct
+    ]
+    wind = np.stack([sr.wind_speed * sr.wind_unit for sr in series])
+    period = s.control_period
+    substeps = max(1, int(round(period / s.dt)))  # as Simulation
+    reference = preset.build_reference()
+    lengths = reference.lengths
+    n_veh = len(combos)
+    return BatchSpec(
+        x0=np.tile(preset.initial_state(), (n_veh, 1)),
+        gains=np.ascontiguousarray(np.stack(packed)[[c[1] for c in combos]]),
+        ctrl=np.array([controller_id(names[c[0]]) for c in combos], dtype=np.int64),
+        params=np.tile(preset.vehicle.as_array(), (n_veh, 1)),
+        ref=np.tile(pack_reference(reference), (n_veh, 1)),
+        wind=wind,
+        wind_idx=np.array([distinct.index(seed_list[c[2]]) for c in combos], dtype=np.int64),
+        tau=series[0].tau.copy(),
+        period=period,
+        substeps=substeps,
+        dt=period / substeps,
+        n_steps=int(math.ceil(s.duration / period - 1e-9)),
+        bands=np.tile([settle_band(lengths[0]), settle_band(lengths[1])], (n_veh, 1)),
+        vehicles=[Vehicle(names[c], labels[g], seed_list[sd]) for c, g, sd in combos],
+    )
+
+
+@dataclass
+class KernelRun:
+    """One vehicle flown by :func:`run_preset`.
+
+    ``trace`` (n, ROW_SIZE): one row per control step, the columns of
+    ``stviz.sim.TRACE_COLUMNS``; ``state`` (17,) the final state; ``div_code``
+    ``DIV_*``; ``div_time`` s, or None if it did not diverge.
+    """
+
+    trace: NDArray[np.float64]
+    state: NDArray[np.float64]
+    div_code: int
+    div_time: float | None
+
+    def __getitem__(self, column: str) -> NDArray[np.float64]:
+        return self.trace[:, KERNEL_COLUMNS.index(column)]
+
+
+def run_preset(preset: Any, controller: str, series: DisturbanceSeries | None = None) -> KernelRun:
+    """Fly ``controller`` on ``preset`` in the compiled loop: what ``Simulation(preset, controller).run()`` does."""
+    s = preset.sim
+    period = s.control_period
+    substeps = max(1, int(round(period / s.dt)))  # as Simulation
+    n_steps = int(math.ceil(s.duration / period - 1e-9))
+    series = series if series is not None else preset.build_disturbances()
+    x = preset.initial_state()
+    trace = np.full((n_steps, ROW_SIZE), np.nan)
+    rows, code = simulate(
+        x,
+        np.zeros(CSTATE_SIZE),
+        controller_id(controller),
+        pack_gains(preset.gains),
+        preset.vehicle.as_array(),
+        pack_reference(preset.build_reference()),
+        period,
+        substeps,
+        period / substeps,
+        series.wind_speed * series.wind_unit,
+        series.tau,
+        trace,
+    )
+    return KernelRun(trace[:rows], x, int(code), rows * period if code else None)
+
+
+__all__ = [
+    "CONTROLLERS",
+    "CSTATE_SIZE",
+    "DIVERGENCE_REASONS",
+    "GAINS_SIZE",
+    "KERNEL_COLUMNS",
+    "N_METRICS",
+    "REF_SIZE",
+    "ROW_SIZE",
+    "BatchResult",
+    "BatchSpec",
+    "KernelRun",
+    "Vehicle",
+    "batch_from_preset",
+    "check_state",
+    "control_step",
+    "controller_id",
+    "pack_gains",
+    "pack_reference",
+    "run_batch",
+    "run_preset",
+    "simulate",
+]
