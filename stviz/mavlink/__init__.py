@@ -1,5 +1,8 @@
-"""The Pixhawk side: the only package that imports pymavlink.
+"""The vehicle side: the only package that imports pymavlink.
 
-`stviz.mavlink.frames` converts MAVLink's NED / body-FRD conventions to the scene's ENU / FLU
-(pure numpy, no pymavlink); `stviz.mavlink.logs` reads .tlog, DataFlash .bin and PX4 .ulg logs.
+- ``frames``: NED/FRD <-> ENU/FLU, global <-> local (pure numpy, no pymavlink)
+- ``logs``: .tlog, DataFlash .bin and PX4 .ulg flight logs -> scene frames
+- ``link``: a read-only live MAVLink link to a vehicle (mirror), with recording
+- ``tracking``: the cubic reference anchored at a chosen start, and tracking metrics
+- ``publisher``: the simulation sent as a MAVLink 2 vehicle
 """
