@@ -76,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--out", type=Path, metavar="DIR", help="write trace.csv and summary.json here")
     run.add_argument("--plot", action="store_true", help="also write PNG figures (needs matplotlib)")
+    run.add_argument("--realtime", action="store_true", help="fly at wall-clock speed (with --mavlink-out)")
+    run.add_argument("--mavlink-out", default=None, metavar="URL",
+                     help="publish the run as a MAVLink 2 vehicle, e.g. udpout:127.0.0.1:14550")  # fmt: skip
     serve = sub.add_parser("serve", help="start the live dashboard in the browser")
     serve.add_argument(
         "--preset",
@@ -90,6 +93,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1, this machine only)"
     )
     serve.add_argument("--port", type=_port, default=8080, help="port (default: 8080)")
+    serve.add_argument("--mavlink", nargs="?", const="udpin:127.0.0.1:14550", default=None, metavar="URL",
+                       help="mirror a live vehicle, read-only: udpin:HOST:PORT (default udpin:127.0.0.1:14550), "
+                       "udpout:, tcp:, or a serial device such as /dev/ttyACM0")  # fmt: skip
+    serve.add_argument(
+        "--baud", type=int, default=None, help="serial baud rate (default 57600; USB ignores it)"
+    )
+    serve.add_argument("--record", type=Path, default=None, metavar="FILE.tlog",
+                       help="keep the mirrored MAVLink stream as a tlog")  # fmt: skip
+    serve.add_argument("--record-csv", type=Path, default=None, metavar="FILE",
+                       help="keep the mirrored vehicle's ENU pose history as CSV")  # fmt: skip
+    serve.add_argument("--mavlink-out", default=None, metavar="URL",
+                       help="publish the simulation as a MAVLink 2 vehicle, e.g. udpout:127.0.0.1:14550")  # fmt: skip
 
     rp = sub.add_parser("replay", help="play a flight log (.tlog, .bin, .ulg) in the dashboard")
     rp.add_argument("log", metavar="LOG", help="a MAVLink .tlog, ArduPilot .bin or PX4 .ulg file")
@@ -128,11 +143,26 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(
             f"--controller: unknown controller {args.controller!r}; expected one of {', '.join(REGISTRY)}"
         )
+    for flag, path in (("--record", args.record), ("--record-csv", args.record_csv)):
+        if path is not None:
+            if args.mavlink is None:
+                raise UsageError(f"{flag}: records the mirrored vehicle, so it needs --mavlink")
+            if not path.parent.is_dir():
+                raise UsageError(f"{flag}: folder {path.parent} does not exist")
     try:
         from stviz.app.dashboard import serve
     except ImportError as err:
         raise UserError(f"the dashboard needs viser: pip install viser ({err})") from None
-    return serve(args.preset, args.host, args.port, args.controller)
+    link = publisher = None
+    if args.mavlink is not None:
+        from stviz.mavlink.link import MavlinkLink
+
+        link = MavlinkLink(args.mavlink, baud=args.baud, record_tlog=args.record, record_csv=args.record_csv)
+    if args.mavlink_out is not None:
+        from stviz.mavlink.publisher import SimPublisher
+
+        publisher = SimPublisher(args.mavlink_out)
+    return serve(args.preset, args.host, args.port, args.controller, mavlink=link, publisher=publisher)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -173,6 +203,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out: {args.out} exists and is not a directory")
+    if args.realtime and args.mavlink_out is None:
+        raise UsageError(
+            "--realtime: flies at wall-clock speed for a MAVLink peer, so it needs --mavlink-out"
+        )
+    if args.mavlink_out is not None:
+        return _run_published(args, preset, names)
     results = run_many(preset, names, args.metrics_from)
     print(format_table(results, args.metrics_from))
     if args.out is not None:
@@ -187,6 +223,21 @@ def cmd_run(args: argparse.Namespace) -> int:
         if r.sim.divergence is not None:
             print(f"stviz: {r.controller} {r.sim.divergence.describe()}", file=sys.stderr)
     return EXIT_DIVERGED if any(r.sim.divergence for r in results) else EXIT_OK
+
+
+def _run_published(args: argparse.Namespace, preset: object, names: list[str]) -> int:
+    """`stviz run --mavlink-out URL`: fly one controller and send it as a MAVLink vehicle."""
+    from stviz.mavlink.publisher import publish_run
+
+    if len(names) != 1:
+        raise UsageError("--mavlink-out: publishes one vehicle; give one --controller")
+    print(f"publishing {names[0]} on {args.mavlink_out} ({'real time' if args.realtime else 'as fast as possible'}); "
+          "Ctrl-C stops", flush=True)  # fmt: skip
+    res = publish_run(preset, names[0], args.mavlink_out, realtime=args.realtime)
+    print(
+        f"{res.status} after {res.sim_time_s:.2f} s simulated ({res.steps} steps, {res.wall_time_s:.1f} s wall)"
+    )
+    return EXIT_DIVERGED if res.status == "diverged" else EXIT_OK
 
 
 COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve, "replay": cmd_replay}

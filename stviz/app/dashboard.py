@@ -147,8 +147,15 @@ class Dashboard:
     """The viser server, its GUI and scene, a render thread, and the ``SimLoop`` it drives."""
 
     def __init__(
-        self, preset: Preset, host: str = "127.0.0.1", port: int = 8080, verbose: bool = False
+        self,
+        preset: Preset,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        verbose: bool = False,
+        mavlink: Any = None,
+        publisher: Any = None,
     ) -> None:
+        """``mavlink``: a ``MavlinkLink`` to mirror (opened here); ``publisher``: a ``SimPublisher``."""
         check_port_free(host, port)
         self.loop = SimLoop(preset)
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
@@ -166,13 +173,20 @@ class Dashboard:
         self._recorder: Any = None
         self._recorded_s = 0.0
         self._last_t = 0.0
-        self._gui_lock = threading.Lock()
         self.frames_rendered = 0
         self._build_gui()
         self._build_static_scene(preset)
         self.loop.add_listener(self._on_notice)
         self.loop.add_preview_listener(self._on_preview)
         self.server.on_client_connect(self._on_connect)
+        self.vehicle_panel = None
+        if mavlink is not None:
+            from stviz.app.vehicle_panel import LiveVehiclePanel
+
+            self.vehicle_panel = LiveVehiclePanel(
+                self.server, mavlink, lambda: self.loop.preset, self._on_notice, lambda: self.scale_sl.value
+            )
+        self.publisher = publisher
 
     # --- lifecycle --------------------------------------------------------------
     @property
@@ -182,15 +196,39 @@ class Dashboard:
 
     def start(self) -> None:
         self.loop.start()
-        self._render_thread = threading.Thread(target=self._render_loop, daemon=True, name="stviz-render")
-        self._render_thread.start()
+        self._threads = [threading.Thread(target=self._render_loop, daemon=True, name="stviz-render")]
+        if self.publisher is not None:
+            self._threads.append(
+                threading.Thread(target=self._publish_loop, daemon=True, name="stviz-publish")
+            )
+        for t in self._threads:
+            t.start()
 
     def stop(self) -> None:
+        """Stop threads, close the vehicle link and publisher (flushing recordings), free the port."""
         self._stop.set()
         self.loop.stop()
-        if hasattr(self, "_render_thread"):
-            self._render_thread.join(timeout=5)
+        for t in getattr(self, "_threads", []):
+            t.join(timeout=5)
+        if self.vehicle_panel is not None:
+            self.vehicle_panel.stop()
+        if self.publisher is not None:
+            self.publisher.close()
         self.server.stop()
+
+    def _publish_loop(self) -> None:
+        """Send the first flight as a MAVLink vehicle (the publisher rate-limits each message)."""
+        while not self._stop.wait(0.01):
+            snap = self.loop.snapshot()
+            try:
+                f = snap.flights[0] if snap.flights else None
+                if f is not None and np.all(np.isfinite(f.state)):
+                    self.publisher.publish(f.t, f.state, armed=snap.playing and f.status == "running")
+                else:  # nothing sane to send (a diverged run): keep answering the ground station
+                    self.publisher.poll()
+            except OSError as err:  # a ground station that went away must not stop the dashboard
+                self._on_notice("warning", f"MAVLink output: {err}")
+                time.sleep(1.0)
 
     # --- GUI --------------------------------------------------------------------
     def _post(self, intent: Any) -> Any:
@@ -525,6 +563,8 @@ class Dashboard:
                 self._update_plots(snap)
             if n % 10 == 0:
                 self._update_text(snap)
+        if self.vehicle_panel is not None:
+            self.vehicle_panel.render(n)
         self._record_frame(snap)
         self.frames_rendered += 1
 
@@ -707,7 +747,14 @@ def warn_if_public(host: str) -> None:
               "this machine is on", flush=True)  # fmt: skip
 
 
-def serve(preset_name: str, host: str, port: int, controller: str | None = None) -> int:
+def serve(
+    preset_name: str,
+    host: str,
+    port: int,
+    controller: str | None = None,
+    mavlink: Any = None,
+    publisher: Any = None,
+) -> int:
     """Run the dashboard until Ctrl-C or SIGTERM; returns the exit status."""
     from dataclasses import replace
 
@@ -715,7 +762,7 @@ def serve(preset_name: str, host: str, port: int, controller: str | None = None)
     if controller:
         preset = replace(preset, controller=controller)
     warn_if_public(host)
-    dash = Dashboard(preset, host, port)
+    dash = Dashboard(preset, host, port, mavlink=mavlink, publisher=publisher)
     return run_until_stopped(dash, f"stviz dashboard on {dash.url}  (preset {preset.name}; Ctrl-C stops)")
 
 

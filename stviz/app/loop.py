@@ -192,6 +192,7 @@ class FlightView:
     trail: NDArray[np.float64]
     metrics: dict[str, AxisMetrics]
     divergence: str | None
+    state: NDArray[np.float64]  #: the full state vector (17,), for the MAVLink publisher
 
 
 @dataclass(frozen=True)
@@ -546,6 +547,7 @@ class SimLoop:
                         trail=f.trail.view(),
                         metrics=dict(f.metrics),
                         divergence=s.divergence.describe() if s.divergence else None,
+                        state=s.x.copy(),
                     )
                 )
             return Snapshot(
