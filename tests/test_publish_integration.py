@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
-from stviz.app.dashboard import Dashboard  # noqa: E402
-from stviz.mavlink.publisher import SimPublisher  # noqa: E402
-from stviz.presets import load_preset  # noqa: E402
-from tests.browser import free_port, wait_for  # noqa: E402
-from tests.test_mavlink_link import free_udp_port  # noqa: E402
+from stviz.app.dashboard import Dashboard
+from stviz.mavlink.publisher import SimPublisher
+from stviz.presets import load_preset
+from tests.browser import free_port, wait_for
+from tests.test_mavlink_link import free_udp_port
 
 
 def listen(port: int):  # type: ignore[no-untyped-def]
