@@ -3,6 +3,11 @@
 The shape follows scipy's ``OdeSolver``: an object with a ``status`` and a
 ``step()``, driven by thin loops (``run``, the dashboard, the MAVLink
 publisher). Nothing else in stviz integrates the plant or calls a controller.
+
+Two engines run the same physics and laws (``stviz.model``,
+``stviz.control.laws``): ``"kernel"`` (default) steps through the compiled
+``stviz.kernel.control_step``, the one the batch sweeps use too; ``"reference"``
+calls the readable Python controller classes. Tests hold them bit-identical.
 """
 
 from __future__ import annotations
@@ -13,7 +18,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from stviz.control import Controller, Gains, make_controller
+from stviz import kernel
+from stviz.control import REGISTRY, Controller, Gains, make_controller
 from stviz.disturbance import DisturbanceSeries
 from stviz.model import IP, STATE_SIZE, VehicleParams, euler_from_quat, integrate, mix
 from stviz.presets import Preset
@@ -90,6 +96,7 @@ class Divergence:
 
 
 RUNNING, FINISHED, DIVERGED = "running", "finished", "diverged"
+ENGINES = ("kernel", "reference")
 
 
 class Simulation:
@@ -105,7 +112,13 @@ class Simulation:
         controller: str = "super-twisting",
         series: DisturbanceSeries | None = None,
         record: bool = True,
+        engine: str = "kernel",
     ) -> None:
+        if engine not in ENGINES:
+            raise ValueError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")
+        if controller not in REGISTRY:
+            raise ValueError(f"unknown controller {controller!r}; expected one of {', '.join(REGISTRY)}")
+        self.engine = engine
         self.preset = preset
         self.params: VehicleParams = preset.vehicle
         self._p = self.params.as_array()
@@ -116,7 +129,14 @@ class Simulation:
         self.reference: CubicReference = preset.build_reference()
         self.series = series if series is not None else preset.build_disturbances()
         self.gains: Gains = preset.gains
-        self.controller: Controller = make_controller(controller, self.gains, self.params, self.period)
+        self.controller_name = controller
+        #: the Python controller object (reference engine only)
+        self.controller: Controller | None = None
+        self._G = kernel.pack_gains(self.gains)
+        self._R = kernel.pack_reference(self.reference)
+        self._cstate = np.zeros(kernel.CSTATE_SIZE)
+        self._row = np.empty(kernel.ROW_SIZE)
+        self._make_controller()
         self.record = record
         self.trace = Trace(self.n_steps if record else 1)
         self.x = np.zeros(STATE_SIZE)
@@ -129,18 +149,31 @@ class Simulation:
         self.k = 0
         self.status = RUNNING
         self.divergence: Divergence | None = None
-        self.controller.reset()
+        self._cstate[:] = 0.0
+        if self.controller is not None:
+            self.controller.reset()
         self.trace.clear()
         self.last_row = np.full(len(TRACE_COLUMNS), np.nan)
 
+    def _make_controller(self) -> None:
+        self._cid = kernel.controller_id(self.controller_name)
+        self._cstate[:] = 0.0
+        if self.engine == "reference":
+            self.controller = make_controller(self.controller_name, self.gains, self.params, self.period)
+
     def set_controller(self, name: str) -> None:
         """Switch controller; its state starts from zero (the plant state is kept)."""
-        self.controller = make_controller(name, self.gains, self.params, self.period)
+        if name not in REGISTRY:
+            raise ValueError(f"unknown controller {name!r}; expected one of {', '.join(REGISTRY)}")
+        self.controller_name = name
+        self._make_controller()
 
     def set_gains(self, gains: Gains) -> None:
         """New gains for the running controller (its integral state is kept)."""
         self.gains = gains
-        self.controller.set_gains(gains)
+        self._G = kernel.pack_gains(gains)
+        if self.controller is not None:
+            self.controller.set_gains(gains)
 
     def set_wind_speed(self, speed: float) -> None:
         """Rescale the same wind realisation to amplitude L (m/s)."""
@@ -161,19 +194,22 @@ class Simulation:
         """Advance one control period: sample, control, mix, integrate, check. Returns status."""
         if self.status != RUNNING:
             return self.status
-        t = self.t
-        x = self.x
-        ref = self.reference.sample(t)
-        cmd = self.controller.update(t, x, ref)
-        f_cmd = mix(cmd.thrust, cmd.torque[0], cmd.torque[1], cmd.torque[2], self._p)
         wind0, tau0 = self.series.at(self.k)
         wind1, tau1 = self.series.at(self.k + 1)
-        self.last_row = self._row(t, ref.pos, cmd.thrust, cmd.torque, cmd.s, f_cmd, wind0, tau0)
+        if self.engine == "kernel":
+            code = kernel.control_step(
+                self.x, self._cstate, self._cid, self._G, self._p, self._R, self.k,
+                self.period, self.substeps, self.dt, wind0, wind1, tau0, tau1, self._row,
+            )  # fmt: skip
+            self.last_row = self._row.copy()
+            ref_pos = self.last_row[[COL["x_ref"], COL["y_ref"], COL["z_ref"]]]
+            diverged = code != kernel.DIV_NONE
+        else:
+            ref_pos, diverged = self._reference_step(wind0, wind1, tau0, tau1)
         if self.record:
             self.trace.append(self.last_row)
-        integrate(x, f_cmd, self.substeps, self.dt, wind0, wind1, tau0, tau1, self._p)
         self.k += 1
-        reason = self._check(ref.pos)
+        reason = self._check(ref_pos) if diverged or self.engine == "reference" else None
         if reason is not None:
             self.status = DIVERGED
             self.divergence = Divergence(self.t, reason)
@@ -181,13 +217,30 @@ class Simulation:
             self.status = FINISHED
         return self.status
 
+    def _reference_step(
+        self,
+        wind0: NDArray[np.float64],
+        wind1: NDArray[np.float64],
+        tau0: NDArray[np.float64],
+        tau1: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], bool]:
+        """One period through the Python controller classes (the readable reference)."""
+        assert self.controller is not None
+        t = self.t
+        ref = self.reference.sample(t)
+        cmd = self.controller.update(t, self.x, ref)
+        f_cmd = mix(cmd.thrust, cmd.torque[0], cmd.torque[1], cmd.torque[2], self._p)
+        self.last_row = self._row_of(t, ref.pos, cmd.thrust, cmd.torque, cmd.s, f_cmd, wind0, tau0)
+        integrate(self.x, f_cmd, self.substeps, self.dt, wind0, wind1, tau0, tau1, self._p)
+        return ref.pos, False
+
     def run(self) -> str:
         """Step until finished or diverged; returns the final status."""
         while self.step() == RUNNING:
             pass
         return self.status
 
-    def _row(
+    def _row_of(
         self,
         t: float,
         ref_pos: NDArray[np.float64],

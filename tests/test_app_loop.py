@@ -50,8 +50,8 @@ def test_intents_apply_in_order_at_the_next_step(paper_sim):
     loop.advance(0.0)
     assert loop.applied == posted
     assert loop.preset.super_twisting.x.k1 == 1.4  # the last of two writes wins
-    assert loop.flights[0].sim.controller.gains.super_twisting.x.k1 == 1.4
-    assert loop.flights[0].sim.controller.name == "super-twisting"
+    assert loop.flights[0].sim.gains.super_twisting.x.k1 == 1.4
+    assert loop.flights[0].sim.controller_name == "super-twisting"
     assert loop.preset.pd.x.kp == 1.7 and loop.speed == 5.0
 
 
@@ -63,7 +63,7 @@ def test_gain_change_takes_effect_on_the_running_sim_without_restart(paper_sim):
     loop.advance(0.01)
     sim = loop.flights[0].sim
     assert sim.t > t_before  # kept flying, no reset
-    assert sim.controller.gains.super_twisting.y.g2 == 30.0
+    assert sim.gains.super_twisting.y.g2 == 30.0
 
 
 def test_rejected_input_is_a_notice_not_a_crash(paper_sim):

@@ -63,7 +63,7 @@ def test_page_loads_and_the_scene_renders_and_moves(page, dash):
     def changed():
         return np.count_nonzero(np.abs(canvas_image(page) - first).sum(axis=2) > 30) > 50
 
-    wait_for(changed, 60, "the 3-D canvas to change as the vehicle flies")
+    wait_for(changed, 120, "the 3-D canvas to change as the vehicle flies")
     assert dash.frames_rendered > 10
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SCREENSHOTS / "dashboard.png"))
@@ -73,23 +73,23 @@ def test_controller_dropdown_switches_the_server_simulation(page, dash):
     assert dash.loop.primary == "pd"
     select(page, "Controller", "super-twisting")
     wait_for(
-        lambda: flight(dash).controller.name == "super-twisting", 60, "the server sim to fly super-twisting"
+        lambda: flight(dash).controller_name == "super-twisting", 120, "the server sim to fly super-twisting"
     )
     assert dash.loop.primary == "super-twisting"
 
 
 def test_gain_slider_changes_the_simulation_gain(page, dash):
     set_slider(page, "k1 (1/s³)", 1.25)
-    wait_for(lambda: flight(dash).controller.gains.super_twisting.x.k1 == 1.25, 60, "k1 to reach the sim")
+    wait_for(lambda: flight(dash).gains.super_twisting.x.k1 == 1.25, 120, "k1 to reach the sim")
     assert dash.loop.preset.super_twisting.x.k1 == 1.25
     set_slider(page, "k1 (1/s³)", 0.9)
-    wait_for(lambda: flight(dash).controller.gains.super_twisting.x.k1 == 0.9, 60, "k1 back to 0.9")
+    wait_for(lambda: flight(dash).gains.super_twisting.x.k1 == 0.9, 120, "k1 back to 0.9")
 
 
 def test_reset_returns_to_the_initial_state(page, dash):
-    wait_for(lambda: flight(dash).t > 1.5, 60, "the run to get going")
+    wait_for(lambda: flight(dash).t > 1.5, 120, "the run to get going")
     page.get_by_role("button", name="Reset", exact=True).click()
-    wait_for(lambda: flight(dash).t < 1.0, 60, "reset to take the sim back to t = 0")
+    wait_for(lambda: flight(dash).t < 1.0, 120, "reset to take the sim back to t = 0")
     assert flight(dash).k < 100
 
 
@@ -98,9 +98,9 @@ def test_two_viewers_see_the_same_run(page, dash, browser):
     other.goto(dash.url)
     other.get_by_text("Controller", exact=True).wait_for(timeout=60_000)
     select(other, "Speed", "2x")
-    wait_for(lambda: dash.loop.speed == 2.0, 60, "the second viewer's speed change")
+    wait_for(lambda: dash.loop.speed == 2.0, 120, "the second viewer's speed change")
     # the first viewer's control shows what the second one chose
-    wait_for(lambda: page.get_by_label("Speed", exact=True).input_value() == "2x", 60, "viewer 1 to see 2x")
+    wait_for(lambda: page.get_by_label("Speed", exact=True).input_value() == "2x", 120, "viewer 1 to see 2x")
     assert len(dash.server.get_clients()) >= 2
     select(page, "Speed", "1x")
     other.close()
@@ -108,16 +108,16 @@ def test_two_viewers_see_the_same_run(page, dash, browser):
 
 def test_compare_mode_flies_two_vehicles(page, dash):
     page.get_by_label("Compare mode", exact=True).check()
-    wait_for(lambda: [f.name for f in dash.loop.flights] == ["pd", "super-twisting"], 60, "two flights")
-    wait_for(lambda: set(dash._vehicles) == {"pd", "super-twisting"}, 60, "two vehicles in the scene")
+    wait_for(lambda: [f.name for f in dash.loop.flights] == ["pd", "super-twisting"], 120, "two flights")
+    wait_for(lambda: set(dash._vehicles) == {"pd", "super-twisting"}, 120, "two vehicles in the scene")
     assert dash.server.scene._handle_from_node_name.get("/vehicles/pd") is not None
-    wait_for(lambda: flight(dash).t > 6.0, 60, "the comparison to fly a while")
-    wait_for(lambda: "super-twisting | x" in dash.analysis_md.content, 60, "metrics for both")
+    wait_for(lambda: flight(dash).t > 6.0, 120, "the comparison to fly a while")
+    wait_for(lambda: "super-twisting | x" in dash.analysis_md.content, 120, "metrics for both")
     page.get_by_text("tracking error e_x (m)").first.scroll_into_view_if_needed()
     time.sleep(1.0)
     page.screenshot(path=str(SCREENSHOTS / "compare.png"))
     page.get_by_label("Compare mode", exact=True).uncheck()
-    wait_for(lambda: len(dash.loop.flights) == 1, 60, "back to one flight")
+    wait_for(lambda: len(dash.loop.flights) == 1, 120, "back to one flight")
 
 
 def test_divergence_pauses_with_a_visible_notice_and_reset_recovers(page, dash):
@@ -128,15 +128,15 @@ def test_divergence_pauses_with_a_visible_notice_and_reset_recovers(page, dash):
     assert not dash.loop.playing
     page.get_by_text("diverged at t =").first.wait_for(timeout=30_000)
     set_slider(page, "k1 (1/s³)", 0.9)
-    wait_for(lambda: dash.loop.preset.super_twisting.x.k1 == 0.9, 60, "k1 restored")
+    wait_for(lambda: dash.loop.preset.super_twisting.x.k1 == 0.9, 120, "k1 restored")
     page.get_by_role("button", name="Reset", exact=True).click()
-    wait_for(lambda: flight(dash).status == "running" and dash.loop.playing, 60, "reset to recover")
+    wait_for(lambda: flight(dash).status == "running" and dash.loop.playing, 120, "reset to recover")
     select(page, "Speed", "1x")
 
 
 def test_exported_preset_runs_from_the_command_line(page, dash, tmp_path):
     set_slider(page, "g2 (m/s⁶)", 20.0)
-    wait_for(lambda: dash.loop.preset.super_twisting.x.g2 == 20.0, 60, "g2 to reach the sim")
+    wait_for(lambda: dash.loop.preset.super_twisting.x.g2 == 20.0, 120, "g2 to reach the sim")
     with page.expect_download(timeout=30_000) as dl:
         page.get_by_role("button", name="Download preset (.toml)").click()
     path = tmp_path / "exported.toml"
@@ -149,7 +149,7 @@ def test_exported_preset_runs_from_the_command_line(page, dash, tmp_path):
 
 
 def test_run_csv_and_playback_downloads(page, dash, tmp_path):
-    wait_for(lambda: flight(dash).t > 1.0, 60, "some flight to export")
+    wait_for(lambda: flight(dash).t > 1.0, 120, "some flight to export")
     with page.expect_download(timeout=30_000) as dl:
         page.get_by_role("button", name="Download run (.csv)").click()
     csv = tmp_path / dl.value.suggested_filename

@@ -35,7 +35,7 @@ def reference_runs(presets):
     runs = {}
     for pname, preset in presets.items():
         for name in CONTROLLERS:
-            sim = Simulation(preset, name)
+            sim = Simulation(preset, name, engine="reference")
             assert sim.run() == FINISHED
             runs[pname, name] = sim
     return runs
@@ -99,7 +99,7 @@ def test_kernel_trace_equals_simulation_trace(presets, reference_runs, pname, na
 def test_public_control_step_steps_like_simulation(name):
     """The dashboard's entry point, driven from Python one period at a time."""
     preset = load_preset("paper-outdoor", ["sim.duration=3"])
-    sim = Simulation(preset, name)
+    sim = Simulation(preset, name, engine="reference")
     series = sim.series
     x = preset.initial_state()
     cstate = np.zeros(K.CSTATE_SIZE)
@@ -125,7 +125,7 @@ def test_public_control_step_steps_like_simulation(name):
 
 def test_divergence_at_the_same_time_in_both_paths():
     preset = load_preset(UNDERTUNED[0], UNDERTUNED[1])
-    sim = Simulation(preset, "super-twisting")
+    sim = Simulation(preset, "super-twisting", engine="reference")
     assert sim.run() == DIVERGED
     run = K.run_preset(preset, "super-twisting")
     assert run.div_code != K.DIV_NONE
@@ -146,7 +146,7 @@ def test_divergence_at_the_same_time_in_both_paths():
     for axis in ("x", "y"):
         for name in METRIC_NAMES:
             assert close(getattr(m[axis], name), res.metric(name, axis)[0]), (axis, name)
-    pd_sim = Simulation(preset, "pd")  # pd ignores the super-twisting gains: no divergence
+    pd_sim = Simulation(preset, "pd", engine="reference")  # pd ignores the super-twisting gains: no divergence
     assert pd_sim.run() == FINISHED and math.isnan(res.div_time[1])
 
 
@@ -239,3 +239,17 @@ def test_batch_accepts_gains_objects_and_refuses_other_tables():
         K.batch_from_preset(preset, ["pd", "smc-sign"], seeds=[1, 2, 3], grid=False)
     zipped = K.batch_from_preset(preset, ["pd", "smc-sign", "pd"], seeds=[1, 2, 3], grid=False)
     assert [(v.controller, v.seed) for v in zipped.vehicles] == [("pd", 1), ("smc-sign", 2), ("pd", 3)]
+
+
+@pytest.mark.parametrize("preset_name", ["paper-sim", "paper-outdoor", "st-undertuned"])
+def test_simulation_engines_are_bit_identical(preset_name):
+    """The dashboard and the CLI step through the kernel; the Python controllers are the reference."""
+    preset = load_preset(preset_name)
+    for name in REGISTRY:
+        a = Simulation(preset, name, engine="kernel")
+        b = Simulation(preset, name, engine="reference")
+        assert a.run() == b.run()
+        assert np.array_equal(a.trace.data, b.trace.data, equal_nan=True)
+        assert (a.divergence is None) == (b.divergence is None)
+        if a.divergence is not None:
+            assert a.divergence == b.divergence

@@ -38,7 +38,9 @@ def start(*args: str) -> tuple[subprocess.Popen[str], str]:
 
 
 def port_is_free(port: int) -> bool:
+    """A new server could listen there (as servers do, with SO_REUSEADDR: TIME_WAIT is not "in use")."""
     with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError:

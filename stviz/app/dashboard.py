@@ -135,6 +135,7 @@ def _get(preset: Preset, key: str) -> Any:
 def check_port_free(host: str, port: int) -> None:
     """Fail loudly if ``host:port`` is taken (viser alone would quietly take the next port)."""
     with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server will: TIME_WAIT is free
         try:
             s.bind((host, port))
         except OSError as err:

@@ -1,0 +1,41 @@
+"""stviz bench in its quick mode: every figure is there and is a positive number (no timing asserts)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import pytest
+
+from stviz import bench
+
+
+@pytest.mark.benchmark
+def test_quick_bench_json_has_every_figure(capsys):
+    parser = argparse.ArgumentParser(prog="stviz bench")
+    bench.add_arguments(parser)
+    assert bench.main(parser.parse_args(["--json", "--quick"])) == 0
+    captured = capsys.readouterr()
+    assert bench.COMPILING in captured.err  # said on screen before compiling
+    lines = captured.out.strip().splitlines()
+    assert len(lines) == 1  # one object
+    result = json.loads(lines[0])
+    for key in bench.REQUIRED:
+        value = result[key]
+        assert isinstance(value, (int, float)) and math.isfinite(value) and value > 0, key
+    assert result["quick"] is True
+    assert result["realtime_factor"] == pytest.approx(35.0 / (result["single_run_ms"] / 1e3))
+    assert set(result["single_run_ms_by_controller"]) == {"pd", "super-twisting", "smc-sign", "smc-tanh"}
+    assert result["single_run_ms"] == max(result["single_run_ms_by_controller"].values())
+    assert result["batch_vehicles"] == 40 and result["batch_diverged"] == 0
+    assert result["run_process_s"] is None or result["run_process_s"] > 0
+    m = result["machine"]
+    assert m["cores"] >= 1 and m["cpu"] and m["python"].count(".") == 2
+    for key in ("numpy", "numba", "scipy"):
+        assert m[key][0].isdigit()
+    text = bench.format_report(result)
+    for key in bench.REQUIRED:
+        assert key in text
+    with capsys.disabled():
+        print("\n" + text)
