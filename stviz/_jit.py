@@ -32,3 +32,30 @@ def njit(func: F) -> F:
     if _numba is None:
         return func
     return _numba.njit(cache=True, fastmath=False, nogil=True)(func)  # type: ignore[no-any-return]
+
+
+def kernel_cache_is_cold() -> bool:
+    """True when numba has no cached build of the kernel yet (the first run after install)."""
+    if _numba is None:
+        return False
+    import glob
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    dirs = [here / "__pycache__"]
+    custom = os.environ.get("NUMBA_CACHE_DIR")
+    if custom:
+        dirs.append(Path(custom))
+    return not any(glob.glob(str(d / "**" / "kernel.control_step-*.nbi"), recursive=True) for d in dirs)
+
+
+def announce_compile() -> None:
+    """Say on screen that the first run compiles (a few seconds), before it happens."""
+    if kernel_cache_is_cold():
+        import sys
+
+        print(
+            "stviz: compiling the simulation kernel (first run after install, a few seconds; cached after)...",
+            file=sys.stderr,
+            flush=True,
+        )

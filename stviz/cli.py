@@ -245,6 +245,10 @@ COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve, "replay"
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command in ("run", "serve", "sweep", "bench"):
+        from stviz._jit import announce_compile
+
+        announce_compile()
     try:
         return COMMANDS[args.command](args)
     except UserError as err:

@@ -69,3 +69,33 @@ def test_installed_copy_finds_its_presets_away_from_the_source_tree(wheel, tmp_p
     assert res.returncode == 0, res.stderr
     assert str(target) in res.stdout.splitlines()[0]
     assert "paper-sim" in res.stdout and "paper-outdoor" in res.stdout
+
+
+def test_first_run_says_it_compiles_and_the_second_does_not(wheel, tmp_path, capsys):
+    import time
+
+    target = tmp_path / "site"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--no-deps", "--target", str(target), str(wheel)],
+        capture_output=True,
+        check=True,
+    )
+    env = {**os.environ, "PYTHONPATH": str(target)}
+    times = []
+    outs = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        res = subprocess.run(
+            [sys.executable, "-m", "stviz", "run", "--set", "sim.duration=2"],
+            capture_output=True,
+            text=True,
+            env=env,
+            cwd=tmp_path,
+        )
+        times.append(time.perf_counter() - t0)
+        assert res.returncode == 0, res.stderr
+        outs.append(res.stderr)
+    assert "compiling the simulation kernel" in outs[0]
+    assert "compiling" not in outs[1]
+    with capsys.disabled():
+        print(f"\nfirst run after install {times[0]:.1f} s (compiles), second {times[1]:.1f} s")
