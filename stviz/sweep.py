@@ -70,6 +70,8 @@ MAX_VEHICLES = 1_000_000
 CHUNK_SIZE = 2000
 #: distinct wind / torque series per chunk (each ~100 kB for 40 s): bounds a chunk's size on the wire
 MAX_SERIES_PER_CHUNK = 256
+#: most non-Hurwitz cells hatched on a heat map
+MAX_HATCHED = 5000
 #: seconds to wait for a dask scheduler
 DASK_CONNECT_TIMEOUT = 10.0
 
@@ -845,6 +847,11 @@ class SweepResult:
             if bad.any():
                 ax.plot(x[bad], np.zeros(int(bad.sum())), "x", color="#d62728", ms=7,
                         transform=ax.get_xaxis_transform(), clip_on=False, label="diverged")  # fmt: skip
+            if (~self.hurwitz).any():
+                nh = ~self.hurwitz & ~bad
+                ax.plot(
+                    x[nh], mean[nh], "o", mfc="none", mec="#7f7f7f", ms=9, label="not Hurwitz (never best)"
+                )
             if best is not None:
                 ax.plot([x[best.index]], [best.mean], "*", color="#d62728", ms=14, label="best")
             ax.set(xlabel=_axis_label(names[0], self.keys[names[0]]), ylabel=label, title=title)
@@ -879,9 +886,13 @@ class SweepResult:
                                 light = norm(v) < 0.6
                                 ax.text(x, y, f"{v:.3g}", ha="center", va="center", fontsize=7,
                                         color="white" if light else "black")  # fmt: skip
+                ex, ey = _edges(xs), _edges(ys)
+                not_h = np.argwhere(~self.hurwitz.reshape(self.shape))
+                for i0, i1 in not_h[:MAX_HATCHED]:  # hatched: flown, but stviz run would refuse them
+                    ax.add_patch(Rectangle((ex[i0], ey[i1]), ex[i0 + 1] - ex[i0], ey[i1 + 1] - ey[i1],
+                                           fill=False, hatch="//", ec="white", lw=0.0, alpha=0.6))  # fmt: skip
                 if best is not None:
                     i0, i1 = np.unravel_index(best.index, self.shape)
-                    ex, ey = _edges(xs), _edges(ys)
                     ax.add_patch(Rectangle((ex[i0], ey[i1]), ex[i0 + 1] - ex[i0], ey[i1 + 1] - ey[i1],
                                            fill=False, ec="#d62728", lw=2.2, label="best"))  # fmt: skip
                     if self.cells > 64:
@@ -890,6 +901,7 @@ class SweepResult:
             axs[0].set_ylabel(_axis_label(names[1], self.keys[names[1]]))
             fig.colorbar(mesh, ax=list(axs), label=label)
             note = "; red: best cell" + ("; grey: diverged on a seed" if bad.any() else "")
+            note += "; hatched: not Hurwitz" if (~self.hurwitz).any() else ""
             fig.suptitle(title + note, fontsize=10)
         fig.savefig(path, format="png")
         return path
@@ -1378,9 +1390,10 @@ def main(args: argparse.Namespace) -> int:
         print(f"stviz: warning: {w}", file=sys.stderr)
 
     k = len(result.seeds)
+    shape = f"{' x '.join(map(str, result.shape))} = " if len(result.shape) > 1 else ""
     seeds_txt = f"seed {result.seeds[0]}" if k == 1 else f"seeds {result.seeds[0]}..{result.seeds[-1]}"
     print(
-        f"sweep {result.preset.name}, {result.controller}: {' x '.join(map(str, result.shape))} = {result.cells} "
+        f"sweep {result.preset.name}, {result.controller}: {shape}{result.cells} "
         f"cells x {k} {seeds_txt}, {result.metric} on {' and '.join(result.axes)} from t = {_num(metrics_from)} s"
     )
     for d in dims:
@@ -1398,13 +1411,13 @@ def main(args: argparse.Namespace) -> int:
         print("no best cell: every cell diverged (or is not Hurwitz)")
         status = 1
     else:
-        cell = ", ".join(f"{k} = {_num(v)}" for k, v in best.values.items())
+        cell = ", ".join(f"{k} = {v:.6g}" for k, v in best.values.items())
         print(f"best cell (lowest mean {result.metric}, diverged cells excluded): {cell}")
         per = "; ".join(
             f"{a}: mean {_fmt(best.per_axis[a]['mean'])}, worst {_fmt(best.per_axis[a]['worst'])}"
             for a in ("x", "y")
         )
-        print(f"  {result.metric} {unit}: mean {_fmt(best.mean)}, worst {_fmt(best.worst)} ({per})")
+        print(f"  {result.metric} ({unit}): mean {_fmt(best.mean)}, worst {_fmt(best.worst)} ({per})")
         more = f" (the figures above are over {seeds_txt})" if len(result.seeds) > 1 else ""
         print(f"reproduce{more}:")
         print(f"  {best.command}")

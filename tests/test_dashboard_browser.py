@@ -13,6 +13,7 @@ from PIL import Image
 from playwright.sync_api import sync_playwright
 
 from stviz.app.dashboard import Dashboard
+from stviz.app.loop import LoadPreset
 from stviz.presets import load_preset
 from tests.browser import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS, free_port, select, set_slider, wait_for
 from tests.conftest import run_cli
@@ -162,3 +163,29 @@ def test_run_csv_and_playback_downloads(page, dash, tmp_path):
     dl.value.save_as(html)
     text = html.read_text()
     assert "__VISER_EMBED_DATA__" in text and len(text) > 50_000
+
+
+def upload(page, path) -> None:
+    with page.expect_file_chooser() as chooser:
+        page.get_by_role("button", name="Upload preset (.toml)").click()
+    chooser.value.set_files(str(path))
+
+
+def test_uploaded_presets_are_toml_only_and_size_limited(page, dash, tmp_path):
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"# " + b"x" * (400 * 1024))
+    upload(page, big)
+    page.get_by_text("larger than 256 KiB").first.wait_for()
+    code = tmp_path / "evil.toml"
+    code.write_text('name = "x"\n__import__("os").system("touch /tmp/stviz-pwned")\n')
+    upload(page, code)
+    page.get_by_text("not valid TOML").first.wait_for()
+    import os
+
+    assert not os.path.exists("/tmp/stviz-pwned")
+    good = tmp_path / "mine.toml"
+    good.write_text('name = "../../etc/passwd"\ndescription = "a name, not a path"\n[vehicle]\nmass = 1.3\n')
+    upload(page, good)
+    wait_for(lambda: dash.loop.preset.vehicle.mass == 1.3, 120, "the uploaded preset to load")
+    assert dash.loop.preset.name == "../../etc/passwd"  # kept as a label, never opened
+    dash.loop.post(LoadPreset(load_preset("paper-sim")))

@@ -137,7 +137,9 @@ def test_cli_prints_the_best_cell_and_writes_outputs(result, tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     best = result.best
-    assert f"best cell (lowest mean rmse, diverged cells excluded): g1 = {best.values['g1']:g}" in text
+    assert (
+        f"best cell (lowest mean rmse, diverged cells excluded): g1 = {best.values['g1']:.6g}, g2 = " in text
+    )
     assert best.command in text
     assert {p.name for p in out.iterdir()} == {"sweep.csv", "heatmap.png", "sweep.json"}
     assert (out / "sweep.csv").read_text() == result.to_csv(tmp_path / "again.csv").read_text()

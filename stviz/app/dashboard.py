@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import re
 import socket
 import threading
 import time
@@ -678,9 +679,8 @@ class Dashboard:
             f"Reproduce with: stviz run --preset FILE (flies {preset.controller}; --controller all for every one)."
         )
         if event.client is not None:
-            event.client.send_file_download(
-                f"{preset.name}.toml", to_toml(preset, header).encode(), save_immediately=True
-            )
+            safe = re.sub(r"[^A-Za-z0-9._-]+", "_", preset.name).strip("._") or "preset"
+            event.client.send_file_download(f"{safe}.toml", to_toml(preset, header).encode(), save_immediately=True)
 
     def csv_bytes(self) -> tuple[str, bytes]:
         """The trace(s) since reset: one CSV, or a zip with one per controller in compare mode."""
