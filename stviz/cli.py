@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from stviz import __version__
+from stviz import __version__, bench, sweep
 from stviz.errors import UserError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE = 0, 1, 2
@@ -113,6 +113,11 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--speed", type=_speed, default=1.0, help="playback speed, 0.25 to 20 (default 1)")
     rp.add_argument("--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1)")
     rp.add_argument("--port", type=_port, default=8080, help="port (default: 8080)")
+
+    sweep.add_arguments(
+        sub.add_parser("sweep", help="fly a grid of gains x wind seeds through the batch kernel")
+    )
+    bench.add_arguments(sub.add_parser("bench", help="time the compiled kernel on this machine"))
     return p
 
 
@@ -241,6 +246,7 @@ def _run_published(args: argparse.Namespace, preset: object, names: list[str]) -
 
 
 COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve, "replay": cmd_replay}
+COMMANDS |= {"sweep": sweep.main, "bench": bench.main}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -629,7 +629,7 @@ class BestCell:
     command: str  #: the ``stviz run`` command line that flies it (first seed)
 
 
-@dataclass
+@dataclass(eq=False)
 class SweepResult:
     """What :func:`run_sweep` measured. Cells are in C order over the grid (first grid slowest).
 

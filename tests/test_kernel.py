@@ -146,7 +146,9 @@ def test_divergence_at_the_same_time_in_both_paths():
     for axis in ("x", "y"):
         for name in METRIC_NAMES:
             assert close(getattr(m[axis], name), res.metric(name, axis)[0]), (axis, name)
-    pd_sim = Simulation(preset, "pd", engine="reference")  # pd ignores the super-twisting gains: no divergence
+    pd_sim = Simulation(
+        preset, "pd", engine="reference"
+    )  # pd ignores the super-twisting gains: no divergence
     assert pd_sim.run() == FINISHED and math.isnan(res.div_time[1])
 
 

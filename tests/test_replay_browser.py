@@ -14,7 +14,9 @@ from tests.conftest import SHARED
 
 @pytest.fixture(scope="module")
 def app():
-    a = ReplayDashboard(load_log(SHARED / "data" / "px4-sitl-takeoff.ulg"), "127.0.0.1", free_port(), speed=2.0)
+    a = ReplayDashboard(
+        load_log(SHARED / "data" / "px4-sitl-takeoff.ulg"), "127.0.0.1", free_port(), speed=2.0
+    )
     a.start()
     yield a
     a.stop()
@@ -41,7 +43,9 @@ def test_replay_plays_and_seeks_in_the_browser(app):
         wait_for(lambda: app.t > 1.0, 60, "playback to advance")
         page.get_by_role("button", name="Pause", exact=True).click()
         wait_for(lambda: not app.playing, 60, "pause")
-        top = round(float(app.log.t_pos[np.argmax(app.log.pos_enu[:, 2])]), 1)  # highest point of the take-off
+        top = round(
+            float(app.log.t_pos[np.argmax(app.log.pos_enu[:, 2])]), 1
+        )  # highest point of the take-off
         set_slider(page, "Time (s)", top)
         wait_for(lambda: abs(app.t - top) < 1e-6, 60, "the slider to seek the server")
         assert pose_at(app.log, app.t)[0][2] > 2.0  # the vehicle is drawn there, ~2.2 m up
