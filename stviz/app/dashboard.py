@@ -341,6 +341,15 @@ class Dashboard:
             self.analysis_md = gui.add_markdown("")
         self.plots_folder = gui.add_folder("Plots")
         self._build_plots()
+        from stviz.app.sweep_panel import SweepPanel
+
+        self.sweep_panel = SweepPanel(
+            self.server,
+            lambda: self.loop.preset,
+            lambda: self.loop.primary,
+            self.load_preset,
+            self._on_notice,
+        )
         with gui.add_folder("Export"):
             gui.add_button("Download preset (.toml)", icon=viser.Icon.DOWNLOAD,
                            hint="current settings as a preset: stviz run --preset FILE reproduces it").on_click(self._export_preset)  # fmt: skip
@@ -430,6 +439,11 @@ class Dashboard:
             self.controller_dd.value = preset.controller
             if preset.name in self.preset_dd.options:
                 self.preset_dd.value = preset.name
+
+    def load_preset(self, preset: Preset) -> None:
+        """Fly ``preset`` from its start and show its values in the controls."""
+        self.loop.post(LoadPreset(preset))
+        self._sync_gui(preset)
 
     def _on_preset(self, event: Any) -> None:
         if event.client is None:
@@ -680,7 +694,9 @@ class Dashboard:
         )
         if event.client is not None:
             safe = re.sub(r"[^A-Za-z0-9._-]+", "_", preset.name).strip("._") or "preset"
-            event.client.send_file_download(f"{safe}.toml", to_toml(preset, header).encode(), save_immediately=True)
+            event.client.send_file_download(
+                f"{safe}.toml", to_toml(preset, header).encode(), save_immediately=True
+            )
 
     def csv_bytes(self) -> tuple[str, bytes]:
         """The trace(s) since reset: one CSV, or a zip with one per controller in compare mode."""
