@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
 
 from stviz.fields import param
 
@@ -115,6 +114,8 @@ def _dryden_unit(
     burn-in so the first sample is already stationary. ``airspeed`` (m/s) sets
     the frozen-turbulence time scale L/V.
     """
+    from scipy import signal  # imported here: it costs ~0.3 s and only Dryden needs it
+
     scales = (length_scale, length_scale, length_scale / 4.0)
     burn = int(10.0 * length_scale / airspeed / dt) + 1
     out = np.empty((n, 3))
