@@ -108,3 +108,55 @@ def test_replay_serves_the_log_and_stops():
         if proc.poll() is None:
             proc.kill()
     assert port_is_free(port)
+
+
+def test_serve_with_a_vehicle_flushes_its_recordings_on_sigterm(tmp_path):
+    from stviz.mavlink.logs import load_log
+    from tests.test_mavlink_link import VEHICLE, free_udp_port
+
+    udp = free_udp_port()
+    tlog, csv = tmp_path / "flight.tlog", tmp_path / "pose.csv"
+    proc, _ = start("serve", "--port", str(free_port()), "--mavlink", f"udpin:127.0.0.1:{udp}",
+                    "--record", str(tlog), "--record-csv", str(csv))  # fmt: skip
+    vehicle = subprocess.Popen(
+        [sys.executable, str(VEHICLE), "--url", f"udpout:127.0.0.1:{udp}", "--duration", "30"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        time.sleep(4.0)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        vehicle.kill()
+        if proc.poll() is None:
+            proc.kill()
+    log = load_log(tlog)
+    assert len(log.t_pos) > 20 and log.message_counts.get("HEARTBEAT", 0) >= 2
+    assert len(csv.read_text().splitlines()) == len(log.t_pos) + 1  # header + one row per position
+
+
+def test_serve_keeps_running_when_the_serial_device_is_missing():
+    proc, url = start("serve", "--port", str(free_port()), "--mavlink", "/dev/ttyNOPE0", "--baud", "57600")
+    try:
+        with urllib.request.urlopen(url, timeout=10) as r:
+            assert r.status == 200  # the dashboard serves; the link error is a notice, retried
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+        assert "Traceback" not in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_public_bind_warns():
+    import contextlib
+    import io
+
+    from stviz.app.dashboard import warn_if_public
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        warn_if_public("0.0.0.0")
+        warn_if_public("127.0.0.1")
+    assert buf.getvalue().count("warning") == 1 and "0.0.0.0" in buf.getvalue()
