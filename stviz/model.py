@@ -69,7 +69,9 @@ STATE_SIZE = 17
 
 # --- packed parameter vector (for the compiled kernels) -----------------------
 P_MASS, P_G, P_IXX, P_IYY, P_IZZ, P_ARM, P_YAW, P_FMAX, P_TAUM, P_CLIN, P_CQUAD = range(11)
-PARAM_SIZE = 11
+#: derived entries: reciprocals the RK4 loop multiplies by instead of dividing (once per run)
+P_INV_MASS, P_INV_IXX, P_INV_IYY, P_INV_IZZ = range(11, 15)
+PARAM_SIZE = 15
 
 
 @dataclass(frozen=True)
@@ -106,6 +108,8 @@ class VehicleParams:
         p[P_TAUM] = self.motor_time_constant
         p[P_CLIN] = self.drag_linear
         p[P_CQUAD] = self.drag_quadratic
+        p[P_INV_MASS] = 1.0 / self.mass
+        p[P_INV_IXX], p[P_INV_IYY], p[P_INV_IZZ] = (1.0 / i for i in self.inertia)
         return p
 
     @property
@@ -233,29 +237,29 @@ def derivative(
     ``f_cmd`` (4,) N rotor thrust command; ``wind`` (3,) m/s world wind velocity;
     ``tau_dist`` (3,) N m body torque disturbance (the matched channel).
     """
-    m = params[P_MASS]
+    inv_m = params[P_INV_MASS]
     g = params[P_G]
     ixx, iyy, izz = params[P_IXX], params[P_IYY], params[P_IZZ]
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+    # RK4 stages see |q| = 1 + O(dt^2): divide R(q)'s z column by |q|^2, one division, no sqrt
+    inv_n2 = 1.0 / (qw * qw + qx * qx + qy * qy + qz * qz)
     p, q, r = x[10], x[11], x[12]
 
     u, tx, ty, tz = rotor_wrench(x[13], x[14], x[15], x[16], params)
 
     # body z axis in world = third column of R(q)
-    bzx = 2.0 * (qx * qz + qw * qy)
-    bzy = 2.0 * (qy * qz - qw * qx)
-    bzz = 1.0 - 2.0 * (qx * qx + qy * qy)
+    bzx = 2.0 * (qx * qz + qw * qy) * inv_n2
+    bzy = 2.0 * (qy * qz - qw * qx) * inv_n2
+    bzz = (qw * qw - qx * qx - qy * qy + qz * qz) * inv_n2
 
     # air-relative drag: the wind force of DESIGN §5
     rvx, rvy, rvz = wind[0] - x[3], wind[1] - x[4], wind[2] - x[5]
     c = params[P_CLIN] + params[P_CQUAD] * math.sqrt(rvx * rvx + rvy * rvy + rvz * rvz)
 
     out[0], out[1], out[2] = x[3], x[4], x[5]
-    out[3] = (u * bzx + c * rvx) / m
-    out[4] = (u * bzy + c * rvy) / m
-    out[5] = (u * bzz + c * rvz) / m - g
+    out[3] = (u * bzx + c * rvx) * inv_m
+    out[4] = (u * bzy + c * rvy) * inv_m
+    out[5] = (u * bzz + c * rvz) * inv_m - g
 
     out[6] = 0.5 * (-qx * p - qy * q - qz * r)
     out[7] = 0.5 * (qw * p + qy * r - qz * q)
@@ -263,9 +267,9 @@ def derivative(
     out[9] = 0.5 * (qw * r + qx * q - qy * p)
 
     # J w' = tau + tau_dist - w x J w   (gyroscopic term stays in the plant)
-    out[10] = (tx + tau_dist[0] - (q * izz * r - r * iyy * q)) / ixx
-    out[11] = (ty + tau_dist[1] - (r * ixx * p - p * izz * r)) / iyy
-    out[12] = (tz + tau_dist[2] - (p * iyy * q - q * ixx * p)) / izz
+    out[10] = (tx + tau_dist[0] - (q * izz * r - r * iyy * q)) * params[P_INV_IXX]
+    out[11] = (ty + tau_dist[1] - (r * ixx * p - p * izz * r)) * params[P_INV_IYY]
+    out[12] = (tz + tau_dist[2] - (p * iyy * q - q * ixx * p)) * params[P_INV_IZZ]
 
     taum = params[P_TAUM]
     for i in range(4):
