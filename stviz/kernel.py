@@ -78,14 +78,42 @@ from stviz.model import (
 )
 from stviz.reference import CubicReference, cubic_sample
 
+
 # The kernel's own functions use numpy's division semantics (no zero checks, as
 # stviz.model's RK4 loop does): without the exception path numba prunes the
 # atomic reference counting of array arguments. No fastmath anywhere: results
 # must equal the reference path's to the last bit.
+def _drop_stale_cache() -> None:
+    """Forget numba's cached kernel when the physics or laws it inlines have changed.
+
+    numba keys a cached function on its own file only: the kernel inlines
+    stviz.model, stviz.control.laws and stviz.reference, so an edit there (or an
+    upgrade) would otherwise keep running the old compiled physics.
+    """
+    import hashlib
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    deps = [here / "model.py", here / "control" / "laws.py", here / "reference.py", here / "analysis.py"]
+    digest = hashlib.sha256(b"".join(d.read_bytes() for d in deps if d.is_file())).hexdigest()
+    cache = here / "__pycache__"
+    stamp = cache / "kernel.deps-sha256"
+    try:
+        if stamp.is_file() and stamp.read_text() == digest:
+            return
+        for f in cache.glob("kernel.*.nb[ic]"):
+            f.unlink()
+        cache.mkdir(exist_ok=True)
+        stamp.write_text(digest)
+    except OSError:  # a read-only install: numba falls back to its own user cache
+        pass
+
+
 if JIT_ACTIVE:
     import numba
 
     prange = numba.prange
+    _drop_stale_cache()
 
     def _kjit(func: Any) -> Any:
         return numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")(func)
