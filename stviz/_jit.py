@@ -34,14 +34,30 @@ def njit(func: F) -> F:
     return _numba.njit(cache=True, fastmath=False, nogil=True)(func)  # type: ignore[no-any-return]
 
 
+def kernel_deps_digest() -> str:
+    """Digest of the sources the compiled kernel inlines besides its own file."""
+    import hashlib
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    deps = [here / "model.py", here / "control" / "laws.py", here / "reference.py", here / "analysis.py"]
+    return hashlib.sha256(b"".join(d.read_bytes() for d in deps if d.is_file())).hexdigest()
+
+
 def kernel_cache_is_cold() -> bool:
-    """True when numba has no cached build of the kernel yet (the first run after install)."""
+    """True when numba has no usable cached build of the kernel (first run, or the physics changed)."""
     if _numba is None:
         return False
     import glob
     from pathlib import Path
 
     here = Path(__file__).resolve().parent
+    stamp = here / "__pycache__" / "kernel.deps-sha256"
+    try:
+        if stamp.is_file() and stamp.read_text() != kernel_deps_digest():
+            return True
+    except OSError:
+        pass
     dirs = [here / "__pycache__"]
     custom = os.environ.get("NUMBA_CACHE_DIR")
     if custom:

@@ -90,14 +90,13 @@ def _drop_stale_cache() -> None:
     stviz.model, stviz.control.laws and stviz.reference, so an edit there (or an
     upgrade) would otherwise keep running the old compiled physics.
     """
-    import hashlib
     from pathlib import Path
 
-    here = Path(__file__).resolve().parent
-    deps = [here / "model.py", here / "control" / "laws.py", here / "reference.py", here / "analysis.py"]
-    digest = hashlib.sha256(b"".join(d.read_bytes() for d in deps if d.is_file())).hexdigest()
-    cache = here / "__pycache__"
+    from stviz._jit import kernel_deps_digest
+
+    cache = Path(__file__).resolve().parent / "__pycache__"
     stamp = cache / "kernel.deps-sha256"
+    digest = kernel_deps_digest()
     try:
         if stamp.is_file() and stamp.read_text() == digest:
             return
