@@ -197,7 +197,7 @@ def pack_reference(ref: CubicReference) -> NDArray[np.float64]:
     return r
 
 
-# --- trace row (same columns as stviz.sim.TRACE_COLUMNS; a test holds them equal) --
+# --- trace row (stviz.sim.TRACE_COLUMNS is this tuple) ---------------------------
 KERNEL_COLUMNS = (
     "t",
     "x", "y", "z",
@@ -219,7 +219,7 @@ ROW_SIZE = 31
 #: controller state: the super-twisting integral w per axis (x, y)
 CSTATE_SIZE = 2
 
-# --- divergence (the thresholds and order of stviz.sim.Simulation._check) ---------
+# --- divergence (stviz.sim uses these thresholds; Simulation._check words them) ---
 MAX_TILT_DEG = 85.0
 MAX_RATE = 60.0
 MAX_ERROR = 100.0

@@ -25,26 +25,10 @@ from stviz.model import IP, STATE_SIZE, VehicleParams, euler_from_quat, integrat
 from stviz.presets import Preset
 from stviz.reference import CubicReference
 
-#: a state whose tilt from upright exceeds this has lost control
-MAX_TILT_DEG = 85.0
-#: body rate (rad/s) beyond which the run is taken as blown up
-MAX_RATE = 60.0
-#: tracking error (m) beyond which the run is taken as diverged
-MAX_ERROR = 100.0
-
-TRACE_COLUMNS = (
-    "t",
-    "x", "y", "z",
-    "x_ref", "y_ref", "z_ref",
-    "vx", "vy", "vz",
-    "roll", "pitch", "yaw",
-    "p", "q", "r",
-    "thrust", "tau_x", "tau_y", "tau_z",
-    "s_x", "s_y",
-    "f1", "f2", "f3", "f4",
-    "wind_x", "wind_y", "wind_z",
-    "dist_x", "dist_y",
-)  # fmt: skip
+# The divergence thresholds and the trace columns live in the kernel (numba needs them
+# there as constants); the reference engine uses the same ones.
+TRACE_COLUMNS = kernel.KERNEL_COLUMNS
+MAX_TILT_DEG, MAX_RATE, MAX_ERROR = kernel.MAX_TILT_DEG, kernel.MAX_RATE, kernel.MAX_ERROR
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}
 #: units for the CSV header comment and the docs
 TRACE_UNITS = {
