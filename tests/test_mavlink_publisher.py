@@ -14,7 +14,6 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Callable
 from types import SimpleNamespace
 
 import numpy as np
@@ -34,6 +33,7 @@ from stviz.mavlink.tracking import (
 )
 from stviz.presets import load_preset
 from stviz.sim import RUNNING, Simulation
+from tests.test_mavlink_link import free_udp_port, wait_until
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
@@ -42,21 +42,6 @@ HOME = (46.5197, 6.5660, 372.0)  # lat, lon, alt AMSL: not the publisher's defau
 R_EARTH = 6378137.0
 T = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # v_enu = T v_ned
 TB = np.diag([1.0, -1.0, -1.0])  # v_frd = TB v_flu
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_until(pred: Callable[[], object], timeout: float, step: float = 0.02) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(step)
-    return bool(pred())
 
 
 def r_quat(q: np.ndarray) -> np.ndarray:
