@@ -62,7 +62,7 @@ def kernel_cache_is_cold() -> bool:
     custom = os.environ.get("NUMBA_CACHE_DIR")
     if custom:
         dirs.append(Path(custom))
-    return not any(glob.glob(str(d / "**" / "kernel.control_step-*.nbi"), recursive=True) for d in dirs)
+    return not any(glob.glob(str(d / "**" / "kernel._fly-*.nbi"), recursive=True) for d in dirs)
 
 
 def announce_compile() -> None:

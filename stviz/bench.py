@@ -90,10 +90,18 @@ def machine() -> dict[str, Any]:
         usable = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         usable = os.cpu_count() or 1
+    from stviz.kernel import batch_threads
+    from stviz.model import LANES
+
+    flags: set[str] = set()
     try:
-        layer = numba.threading_layer()
-    except ValueError:  # no parallel region has run yet
-        layer = "not started"
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                break
+    except OSError:
+        pass
+    simd = next((f for f in ("avx512f", "avx2", "avx", "sse4_2") if f in flags), "unknown")
     return {
         "cpu": cpu or platform.processor() or "unknown",
         "cores": os.cpu_count() or 1,
@@ -103,8 +111,9 @@ def machine() -> dict[str, Any]:
         "numpy": numpy.__version__,
         "numba": numba.__version__,
         "scipy": scipy.__version__,
-        "numba_threads": numba.get_num_threads(),
-        "threading_layer": layer,
+        "batch_threads": batch_threads(),
+        "lanes": LANES,
+        "simd": simd,
     }
 
 
@@ -184,7 +193,6 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     say(COMPILING)
     fresh = None if quick else _fresh_compile(say)
     t0 = time.perf_counter()
-    import numba
     import numpy as np
 
     from stviz import kernel as K
@@ -199,8 +207,8 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     K.run_preset(p1, "super-twisting")
     K.batch_from_preset(p1, "super-twisting", seeds=[1, 2]).run(0.0)
     warmup = time.perf_counter() - t0
-    hits = sum(sum(f.stats.cache_hits.values()) for f in (K.control_step, K.simulate, K._run_batch))
-    misses = sum(sum(f.stats.cache_misses.values()) for f in (K.control_step, K.simulate, K._run_batch))
+    hits = sum(K._fly.stats.cache_hits.values())
+    misses = sum(K._fly.stats.cache_misses.values())
     out["warmup_s"] = warmup
     out["import_s"] = t_import
     if misses:
@@ -212,7 +220,10 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     if fresh is not None:
         out["compile_s"] = fresh["control_step_s"] + fresh["simulate_s"] + fresh["run_batch_s"]
         out["compile_parts_s"] = {k: fresh[k] for k in ("control_step_s", "simulate_s", "run_batch_s")}
-        notes["compile_s"] = "fresh process, empty numba cache: first control_step + simulate + run_batch"
+        notes["compile_s"] = (
+            "fresh process, empty numba cache: first control_step + simulate + run_batch "
+            "(all three fly the one compiled loop, so the first call compiles it and the others reuse it)"
+        )
     else:
         out["compile_s"] = warmup
         notes["compile_s"] = "in this process: " + notes["warmup_s"].split(": ", 1)[1]
@@ -263,10 +274,15 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     out["batch_vehicles"] = n_vehicles
     out["batch_diverged"] = int(np.sum(~np.isnan(res.div_time)))
     out["batch_vehicle_seconds_per_s"] = flown / batch_s
+    out["batch_threads"] = K.batch_threads()
     notes["batch_vehicle_seconds_per_s"] = (
         f"{n_vehicles} vehicles x 35 s paper-outdoor (Dryden wind), super-twisting with L per axis "
         f"uniform in [2, 20] and wind seeds 1..{n_vehicles}, one BatchSpec.run on "
-        f"{numba.get_num_threads()} threads; seconds actually flown / wall seconds"
+        f"{K.batch_threads()} threads; seconds actually flown / wall seconds"
+    )
+    out["batch_end_to_end_vehicle_seconds_per_s"] = flown / (batch_s + out["batch_setup_s"])
+    notes["batch_end_to_end_vehicle_seconds_per_s"] = (
+        "the same, counting batch_setup_s too (drawing the 1000 Dryden winds and packing the arrays)"
     )
 
     # --- the dashboard's preview ------------------------------------------------------------
@@ -305,8 +321,8 @@ def format_report(r: dict[str, Any]) -> str:
     lines = [
         f"stviz bench{' (quick)' if r.get('quick') else ''}: {m['cpu']}, {m['cores']} cores "
         f"({m['usable_cores']} usable), {m['platform']}",
-        f"Python {m['python']}, numpy {m['numpy']}, numba {m['numba']} ({m['threading_layer']} threading layer, "
-        f"{m['numba_threads']} threads), scipy {m['scipy']}",
+        f"Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, scipy {m['scipy']}; "
+        f"batches on {m['batch_threads']} threads, {m['lanes']} vehicles a block (CPU has {m['simd']})",
     ]
     load = m.get("load_average") or {}
     if load.get("start") is not None:
@@ -328,6 +344,11 @@ def format_report(r: dict[str, Any]) -> str:
             f"{r['batch_vehicle_seconds_per_s']:.0f}",
             f"{notes['batch_vehicle_seconds_per_s']}; run {r['batch_s']:.2f} s, "
             f"setup {r['batch_setup_s']:.2f} s, {r['batch_diverged']} diverged",
+        ),
+        (
+            "batch_end_to_end_vehicle_seconds_per_s",
+            f"{r['batch_end_to_end_vehicle_seconds_per_s']:.0f}",
+            notes["batch_end_to_end_vehicle_seconds_per_s"],
         ),
         ("preview_ms", f"{r['preview_ms']:.1f} ms", notes["preview_ms"]),
         (

@@ -11,6 +11,7 @@ so changing L live rescales the same gusts instead of drawing new ones.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -110,28 +111,68 @@ def _dryden_unit(
 
     MIL-F-8785C shaping filters: first order along the wind, second order with a
     lead across and vertically; discretised (bilinear) and fed with seeded white
-    noise, scaled so the stationary sigma is exactly 1, and started from a long
-    burn-in so the first sample is already stationary. ``airspeed`` (m/s) sets
-    the frozen-turbulence time scale L/V.
+    noise, scaled so the stationary sigma is exactly 1. The filter starts from a
+    state drawn from its own stationary distribution, so the first sample is
+    already stationary without a burn-in (which cost ~2 ms a seed in sweeps).
+    ``airspeed`` (m/s) sets the frozen-turbulence time scale L/V.
     """
     from scipy import signal  # imported here: it costs ~0.3 s and only Dryden needs it
 
     scales = (length_scale, length_scale, length_scale / 4.0)
-    burn = int(10.0 * length_scale / airspeed / dt) + 1
     out = np.empty((n, 3))
     for axis, ls in enumerate(scales):
-        tc = ls / airspeed
-        if axis == 0:
-            num, den = [1.0], [tc, 1.0]
-        else:
-            num, den = [math.sqrt(3.0) * tc, 1.0], [tc * tc, 2.0 * tc, 1.0]
-        bd, ad = signal.bilinear(num, den, fs=1.0 / dt)
-        noise = rng.standard_normal(n + burn)
-        y = signal.lfilter(bd, ad, noise)[burn:]
-        # exact stationary sigma of the discrete filter fed with unit white noise
-        impulse = signal.lfilter(bd, ad, np.r_[1.0, np.zeros(burn + n - 1)])
-        out[:, axis] = y / math.sqrt(float(np.sum(impulse**2)))
+        b, a, state_sqrt, sigma = _dryden_filter(axis, ls / airspeed, dt)
+        zi = state_sqrt @ rng.standard_normal(state_sqrt.shape[1])
+        y, _ = signal.lfilter(b, a, rng.standard_normal(n), zi=zi)
+        out[:, axis] = y / sigma
     return out
+
+
+@functools.lru_cache(maxsize=64)
+def _dryden_filter(
+    axis: int, tc: float, dt: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
+    """One axis's discrete shaping filter (time constant ``tc`` s) and its stationary statistics.
+
+    Returns (b, a) for ``scipy.signal.lfilter`` (a[0] = 1), a square root S of
+    the stationary covariance of lfilter's state (z0 = S w, w unit normal, starts
+    the filter in its stationary distribution) and the stationary output sigma
+    for unit white noise in. In lfilter's transposed direct form II,
+    y[n] = b0 x[n] + z0[n-1] and z[n] = A z[n-1] + B x[n], with
+    A[i, 0] = -a[i+1], A[i, i+1] = 1 and B[i] = b[i+1] - a[i+1] b0; the
+    covariance solves Sigma = A Sigma A^T + B B^T. Seed-independent: computed
+    once per (axis, tc, dt) and shared by every seed of a sweep.
+    """
+    from scipy import linalg, signal
+
+    if axis == 0:
+        num, den = [1.0], [tc, 1.0]
+    else:
+        num, den = [math.sqrt(3.0) * tc, 1.0], [tc * tc, 2.0 * tc, 1.0]
+    bd, ad = signal.bilinear(num, den, fs=1.0 / dt)
+    order = len(ad) - 1
+    a = np.asarray(ad, dtype=float) / ad[0]
+    b = np.asarray(bd, dtype=float) / ad[0]  # bilinear gives b and a of one length
+    A = np.zeros((order, order))
+    A[:, 0] = -a[1:]
+    A[np.arange(order - 1), np.arange(1, order)] = 1.0
+    B = b[1:] - a[1:] * b[0]
+    cov = linalg.solve_discrete_lyapunov(A, np.outer(B, B))
+    w, v = np.linalg.eigh(0.5 * (cov + cov.T))
+    state_sqrt = v * np.sqrt(np.clip(w, 0.0, None))
+    sigma = math.sqrt(float(cov[0, 0]) + b[0] ** 2)
+    for arr in (b, a, state_sqrt):
+        arr.setflags(write=False)
+    return b, a, state_sqrt, sigma
+
+
+def wind_draw(spec: WindSpec, duration: float, period: float, seed: int) -> NDArray[np.float64]:
+    """Wind (n, 3) m/s at the control instants drawn from ``seed``: ``generate(...).wind_speed * wind_unit``.
+
+    What a batch needs of a seed, without the matched torque (which no seed changes).
+    """
+    times = sample_times(duration, period)
+    return np.ascontiguousarray(spec.speed * wind_shape(spec, times, np.random.default_rng(seed)))
 
 
 def matched_torque(spec: MatchedSpec, times: NDArray[np.float64]) -> NDArray[np.float64]:

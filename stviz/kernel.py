@@ -10,15 +10,19 @@ its own is the glue the Python controllers do between those calls (heading
 rotation, ``1/kappa``), written in the same order so that both paths give the
 same floating-point result.
 
-:func:`simulate` is the compiled single-vehicle loop (:func:`run_preset` its
-Python face). :func:`run_batch` flies N vehicles (each its own gains, controller
-and disturbance realisation) with ``numba.prange`` over vehicles and
-accumulates the metrics of ``stviz.analysis.axis_metrics`` on the fly;
-:func:`batch_from_preset` builds its arrays from a preset. All of them step
-through ``_control_step``, the body of :func:`control_step`, with scratch
-arrays they own. Each vehicle runs whole in one thread, its state and scratch
-in L1; a structure-of-arrays layout (vehicles side by side in SIMD lanes) was
-measured no faster, numba indexing it through gathers.
+One compiled loop, :func:`_fly`, flies every vehicle of every path: the
+dashboard's and ``stviz run``'s one vehicle per control period
+(:func:`control_step`, through ``stviz.sim.Simulation``), a whole run with its
+trace (:func:`simulate`, :func:`run_preset`: the preview) and batch sweeps
+(:func:`run_batch`, which accumulates the metrics of
+``stviz.analysis.axis_metrics`` on the fly). It takes vehicles LANES at a time
+(``stviz.model.LANES``): each lane's controller runs in turn (scalar: trig and
+branches), then ``stviz.model.integrate_block`` steps the lanes' plants side by
+side, which the compiler turns into SIMD across vehicles. A lane gives the same
+bits alone or with others beside it (no fused multiply-add: no fastmath), so a
+vehicle in a batch flies exactly as it does alone. :func:`run_batch` runs
+chunks of whole blocks on a thread pool; the compiled loop releases the GIL.
+One compiled loop also means one compile on first run.
 
 Packed layouts (indices are module constants): the gains vector ``G_*``
 (:func:`pack_gains`), the reference vector ``R_*`` (:func:`pack_reference`), the
@@ -39,8 +43,10 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import tomllib
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -63,18 +69,31 @@ from stviz.control.laws import (
     super_twisting,
     yaw_torque,
 )
-from stviz.disturbance import DisturbanceSeries
+from stviz.disturbance import DisturbanceSeries, matched_torque, sample_times, wind_draw
 from stviz.model import (
+    B_F,
+    B_P,
+    B_T0,
+    B_T1,
+    B_W0,
+    B_W1,
+    B_X,
+    BLOCK_ROWS,
+    LANES,
+    P_ARM,
+    P_FMAX,
     P_G,
     P_IXX,
     P_IYY,
     P_MASS,
+    P_YAW,
     PARAM_SIZE,
     STATE_SIZE,
     euler_from_quat,
     euler_rates,
-    integrate_into,
-    mix_into,
+    integrate_block,
+    lane_state,
+    mix_values,
 )
 from stviz.reference import CubicReference, cubic_sample
 
@@ -111,7 +130,6 @@ def _drop_stale_cache() -> None:
 if JIT_ACTIVE:
     import numba
 
-    prange = numba.prange
     _drop_stale_cache()
 
     def _kjit(func: Any) -> Any:
@@ -121,16 +139,11 @@ if JIT_ACTIVE:
         # inlined into compiled callers: a call costs two atomic reference counts per array argument
         return numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")(func)
 
-    def _kjit_parallel(func: Any) -> Any:
-        return numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", parallel=True)(func)
-
 else:  # pragma: no cover - exercised with STVIZ_JIT=0
-    prange = range
 
     def _kjit(func: Any) -> Any:
         return func
 
-    _kjit_parallel = _kjit
     _kjit_inline = _kjit
 
 
@@ -234,97 +247,73 @@ DIVERGENCE_REASONS = {
 
 
 @_kjit_inline
-def check_state(x: NDArray[np.float64], ref_x: float, ref_y: float, ref_z: float) -> int:
-    """Divergence code of state ``x`` against the reference position (``DIV_*``; 0 = fine)."""
-    for i in range(x.size):
-        if not math.isfinite(x[i]):
+def _divergence(s: tuple[float, ...], ref_x: float, ref_y: float, ref_z: float) -> int:
+    """Divergence code of state ``s`` (17-tuple) against the reference position (``DIV_*``; 0 = fine)."""
+    for i in range(STATE_SIZE):
+        if not math.isfinite(s[i]):
             return DIV_NONFINITE
-    cos_tilt = 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8])
+    cos_tilt = 1.0 - 2.0 * (s[7] * s[7] + s[8] * s[8])
     if cos_tilt < _COS_MAX_TILT:
         return DIV_TILT
-    if max(abs(x[10]), abs(x[11]), abs(x[12])) > MAX_RATE:
+    if max(abs(s[10]), abs(s[11]), abs(s[12])) > MAX_RATE:
         return DIV_RATE
-    dx, dy, dz = x[0] - ref_x, x[1] - ref_y, x[2] - ref_z
+    dx, dy, dz = s[0] - ref_x, s[1] - ref_y, s[2] - ref_z
     if math.sqrt(dx * dx + dy * dy + dz * dz) > MAX_ERROR:
         return DIV_ERROR
     return DIV_NONE
 
 
-# --- the step ---------------------------------------------------------------------
 @_kjit
-def control_step(
-    x: NDArray[np.float64],
-    cstate: NDArray[np.float64],
-    ctrl_id: int,
-    G: NDArray[np.float64],
-    P: NDArray[np.float64],
-    R: NDArray[np.float64],
-    k: int,
-    period: float,
-    substeps: int,
-    dt: float,
-    wind0: NDArray[np.float64],
-    wind1: NDArray[np.float64],
-    tau0: NDArray[np.float64],
-    tau1: NDArray[np.float64],
-    row_out: NDArray[np.float64],
-) -> int:
-    """One control period from control instant ``k``: what ``Simulation.step()`` does.
+def check_state(x: NDArray[np.float64], ref_x: float, ref_y: float, ref_z: float) -> int:
+    """Divergence code of state ``x`` (17,) against the reference position (``DIV_*``; 0 = fine)."""
+    B = np.zeros(BLOCK_ROWS * LANES)
+    for i in range(STATE_SIZE):
+        B[(B_X + i) * LANES] = x[i]
+    return _divergence(lane_state(B, 0), ref_x, ref_y, ref_z)
 
-    Samples the reference at t = k * period, computes the command for state ``x``
-    (17,) with controller ``ctrl_id`` (``CTRL_*``), writes the trace row
-    (ROW_SIZE,) of that instant into ``row_out``, integrates ``x`` in place over
-    the period (``substeps`` RK4 steps of ``dt``, wind and matched torque going
-    linearly from ``*0`` to ``*1``) and updates the controller state ``cstate``
-    (CSTATE_SIZE,) in place. Returns the divergence code (``DIV_*``) of the new
-    state: nonzero means the run diverged at t = (k + 1) * period.
 
-    Allocates its scratch (a few small arrays) on every call; the compiled loops
-    :func:`simulate` and :func:`run_batch` call the same :func:`_control_step`
-    with scratch they own.
-    """
-    return _control_step(
-        x, cstate, ctrl_id, G, P, R, k, period, substeps, dt, wind0, wind1, tau0, tau1, row_out,
-        np.empty(4), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE),
-        np.empty(STATE_SIZE), np.empty(3), np.empty(3),
-    )  # fmt: skip
+# --- the kernel's rows of a block (after stviz.model's BLOCK_ROWS) ------------------
+KB_G = BLOCK_ROWS  #: gains (``G_*``), GAINS_SIZE rows
+KB_R = KB_G + GAINS_SIZE  #: reference (``R_*``), REF_SIZE rows
+KB_CS = KB_R + REF_SIZE  #: controller state, CSTATE_SIZE rows
+KB_ROWS = KB_CS + CSTATE_SIZE
 
 
 @_kjit_inline
-def _control_step(
-    x: NDArray[np.float64],
-    cstate: NDArray[np.float64],
-    ctrl_id: int,
-    G: NDArray[np.float64],
-    P: NDArray[np.float64],
-    R: NDArray[np.float64],
-    k: int,
-    period: float,
-    substeps: int,
-    dt: float,
-    wind0: NDArray[np.float64],
-    wind1: NDArray[np.float64],
-    tau0: NDArray[np.float64],
-    tau1: NDArray[np.float64],
-    row_out: NDArray[np.float64],
-    f_cmd: NDArray[np.float64],
-    k1: NDArray[np.float64],
-    k2: NDArray[np.float64],
-    k3: NDArray[np.float64],
-    k4: NDArray[np.float64],
-    xt: NDArray[np.float64],
-    w: NDArray[np.float64],
-    td: NDArray[np.float64],
-) -> int:
-    """:func:`control_step` with caller-owned scratch: ``f_cmd`` (4,) and ``stviz.model.integrate_into``'s."""
+def _b(B: NDArray[np.float64], row: int, lane: int) -> float:
+    return B[row * LANES + lane]
+
+
+# --- one control instant of one lane ------------------------------------------------
+@_kjit_inline
+def _control_lane(
+    B: NDArray[np.float64], lane: int, ctrl_id: int, k: int, period: float, row_out: NDArray[np.float64]
+) -> None:
+    """The controller at control instant ``k`` for ``lane`` of block ``B``: what ``Simulation.step()`` does
+    before it integrates.
+
+    Samples the reference at t = k * period, observes the lane's state in the
+    heading frame, runs the altitude and yaw loops and the horizontal law
+    ``ctrl_id`` (``CTRL_*``), mixes, and writes the rotor command into the
+    lane's rows B_F, its new controller state into rows KB_CS and the trace row
+    (ROW_SIZE,) of that instant into ``row_out``.
+    """
+    ln = lane
     t = k * period
-    g = P[P_G]
+    g = _b(B, B_P + P_G, ln)
+    iyy, ixx = _b(B, B_P + P_IYY, ln), _b(B, B_P + P_IXX, ln)
     # reference (stviz.reference.CubicReference.sample)
-    rx, rdx, rddx, rdddx = cubic_sample(t, R[R_X0], R[R_A2X], R[R_A3X], R[R_TEND])
-    ry, rdy, rddy, rdddy = cubic_sample(t, R[R_Y0], R[R_A2Y], R[R_A3Y], R[R_TEND])
-    rz = R[R_ALT]
+    t_end = _b(B, KB_R + R_TEND, ln)
+    rx, rdx, rddx, rdddx = cubic_sample(
+        t, _b(B, KB_R + R_X0, ln), _b(B, KB_R + R_A2X, ln), _b(B, KB_R + R_A3X, ln), t_end
+    )
+    ry, rdy, rddy, rdddy = cubic_sample(
+        t, _b(B, KB_R + R_Y0, ln), _b(B, KB_R + R_A2Y, ln), _b(B, KB_R + R_A3Y, ln), t_end
+    )
+    rz = _b(B, KB_R + R_ALT, ln)
 
     # observation in the heading frame (stviz.control.base.observe)
+    x = lane_state(B, ln)
     roll, pitch, yaw = euler_from_quat(x[6], x[7], x[8], x[9])
     droll, dpitch, dyaw = euler_rates(roll, pitch, x[10], x[11], x[12])
     c, s = math.cos(yaw), math.sin(yaw)
@@ -338,36 +327,73 @@ def _control_step(
     ey1, ey2, ey3, ey4 = axis_errors(SIGMA_Y, g, ep1, ev1, roll, droll, 0.0, 0.0, ra1, rj1)
 
     # common loops (stviz.control.base.Controller.update)
-    thrust = altitude_thrust(P[P_MASS], g, x[2], x[5], rz, G[G_ALT_KP], G[G_ALT_KD], roll, pitch)
-    tau_z = yaw_torque(G[G_YAW_A1], G[G_YAW_A2], yaw, dyaw, R[R_YAW])
-    kx1, kx2, kx3 = G[G_STX_K1], G[G_STX_K2], G[G_STX_K3]
-    ky1, ky2, ky3 = G[G_STY_K1], G[G_STY_K2], G[G_STY_K3]
+    thrust = altitude_thrust(
+        _b(B, B_P + P_MASS, ln),
+        g,
+        x[2],
+        x[5],
+        rz,
+        _b(B, KB_G + G_ALT_KP, ln),
+        _b(B, KB_G + G_ALT_KD, ln),
+        roll,
+        pitch,
+    )
+    tau_z = yaw_torque(
+        _b(B, KB_G + G_YAW_A1, ln), _b(B, KB_G + G_YAW_A2, ln), yaw, dyaw, _b(B, KB_R + R_YAW, ln)
+    )
+    kx1, kx2, kx3 = _b(B, KB_G + G_STX_K1, ln), _b(B, KB_G + G_STX_K2, ln), _b(B, KB_G + G_STX_K3, ln)
+    ky1, ky2, ky3 = _b(B, KB_G + G_STY_K1, ln), _b(B, KB_G + G_STY_K2, ln), _b(B, KB_G + G_STY_K3, ln)
     s_x = sliding_variable(ex1, ex2, ex3, ex4, kx1, kx2, kx3)
     s_y = sliding_variable(ey1, ey2, ey3, ey4, ky1, ky2, ky3)
 
     # horizontal law: (x-axis torque on pitch, y-axis torque on roll)
     if ctrl_id == CTRL_PD:
-        akp, akd, tilt = G[G_PDA_KP], G[G_PDA_KD], G[G_PDA_MAX_TILT]
+        akp, akd, tilt = (
+            _b(B, KB_G + G_PDA_KP, ln),
+            _b(B, KB_G + G_PDA_KD, ln),
+            _b(B, KB_G + G_PDA_MAX_TILT, ln),
+        )
         tau_xaxis = pd_axis(
-            SIGMA_X, g, P[P_IYY], ex1, ex2, ra0, pitch, dpitch, G[G_PDX_KP], G[G_PDX_KD], akp, akd, tilt
-        )
+            SIGMA_X, g, iyy, ex1, ex2, ra0, pitch, dpitch,
+            _b(B, KB_G + G_PDX_KP, ln), _b(B, KB_G + G_PDX_KD, ln), akp, akd, tilt,
+        )  # fmt: skip
         tau_yaxis = pd_axis(
-            SIGMA_Y, g, P[P_IXX], ey1, ey2, ra1, roll, droll, G[G_PDY_KP], G[G_PDY_KD], akp, akd, tilt
-        )
+            SIGMA_Y, g, ixx, ey1, ey2, ra1, roll, droll,
+            _b(B, KB_G + G_PDY_KP, ln), _b(B, KB_G + G_PDY_KD, ln), akp, akd, tilt,
+        )  # fmt: skip
     else:
-        kappa_x = SIGMA_X * g / P[P_IYY]
-        kappa_y = SIGMA_Y * g / P[P_IXX]
+        kappa_x = SIGMA_X * g / iyy
+        kappa_y = SIGMA_Y * g / ixx
         if ctrl_id == CTRL_ST:
-            nu_x, cstate[0] = super_twisting(s_x, G[G_STX_G1], G[G_STX_G2], cstate[0], period)
-            nu_y, cstate[1] = super_twisting(s_y, G[G_STY_G1], G[G_STY_G2], cstate[1], period)
+            cs0, cs1 = (KB_CS + 0) * LANES + ln, (KB_CS + 1) * LANES + ln
+            nu_x, B[cs0] = super_twisting(
+                s_x, _b(B, KB_G + G_STX_G1, ln), _b(B, KB_G + G_STX_G2, ln), B[cs0], period
+            )
+            nu_y, B[cs1] = super_twisting(
+                s_y, _b(B, KB_G + G_STY_G1, ln), _b(B, KB_G + G_STY_G2, ln), B[cs1], period
+            )
         else:
             smooth = ctrl_id == CTRL_SMC_TANH
-            nu_x = first_order_smc(s_x, G[G_SMCX_GAIN], G[G_SMCX_EPS] if smooth else 0.0)
-            nu_y = first_order_smc(s_y, G[G_SMCY_GAIN], G[G_SMCY_EPS] if smooth else 0.0)
+            nu_x = first_order_smc(
+                s_x, _b(B, KB_G + G_SMCX_GAIN, ln), _b(B, KB_G + G_SMCX_EPS, ln) if smooth else 0.0
+            )
+            nu_y = first_order_smc(
+                s_y, _b(B, KB_G + G_SMCY_GAIN, ln), _b(B, KB_G + G_SMCY_EPS, ln) if smooth else 0.0
+            )
         tau_xaxis = (-equivalent_term(ex2, ex3, ex4, kx1, kx2, kx3) + nu_x) / kappa_x
         tau_yaxis = (-equivalent_term(ey2, ey3, ey4, ky1, ky2, ky3) + nu_y) / kappa_y
 
-    mix_into(thrust, tau_yaxis, tau_xaxis, tau_z, P, f_cmd)
+    f1, f2, f3, f4 = mix_values(
+        thrust,
+        tau_yaxis,
+        tau_xaxis,
+        tau_z,
+        _b(B, B_P + P_ARM, ln),
+        _b(B, B_P + P_YAW, ln),
+        _b(B, B_P + P_FMAX, ln),
+    )
+    o = B_F * LANES + ln
+    B[o], B[o + LANES], B[o + 2 * LANES], B[o + 3 * LANES] = f1, f2, f3, f4
 
     # the trace row of this instant (stviz.sim.Simulation._row)
     row_out[C_T] = t
@@ -379,75 +405,10 @@ def _control_step(
     row_out[C_THRUST] = thrust
     row_out[C_TAUX], row_out[C_TAUY], row_out[C_TAUZ] = tau_yaxis, tau_xaxis, tau_z
     row_out[C_SX], row_out[C_SY] = s_x, s_y
-    for i in range(4):
-        row_out[C_F1 + i] = f_cmd[i]
+    row_out[C_F1], row_out[C_F1 + 1], row_out[C_F1 + 2], row_out[C_F1 + 3] = f1, f2, f3, f4
     for i in range(3):
-        row_out[C_WINDX + i] = wind0[i]
-    row_out[C_DISTX], row_out[C_DISTX + 1] = tau0[0], tau0[1]
-
-    integrate_into(x, f_cmd, substeps, dt, wind0, wind1, tau0, tau1, P, k1, k2, k3, k4, xt, w, td)
-    return check_state(x, rx, ry, rz)
-
-
-@_kjit_inline
-def _load_rows(
-    src: NDArray[np.float64],
-    k: int,
-    a: NDArray[np.float64],
-    b: NDArray[np.float64],
-) -> None:
-    """a = src[k], b = src[k + 1] for a (K, 3) series, both held at its last row (DisturbanceSeries.at).
-
-    Copies instead of taking views: a view costs two atomic reference counts.
-    """
-    last = src.shape[0] - 1
-    k0 = min(k, last)
-    k1 = min(k + 1, last)
-    for i in range(3):
-        a[i] = src[k0, i]
-        b[i] = src[k1, i]
-
-
-# --- a whole run, one vehicle -----------------------------------------------------
-@_kjit
-def simulate(
-    x: NDArray[np.float64],
-    cstate: NDArray[np.float64],
-    ctrl_id: int,
-    G: NDArray[np.float64],
-    P: NDArray[np.float64],
-    R: NDArray[np.float64],
-    period: float,
-    substeps: int,
-    dt: float,
-    wind: NDArray[np.float64],
-    tau: NDArray[np.float64],
-    trace_out: NDArray[np.float64],
-) -> tuple[int, int]:
-    """Fly ``trace_out.shape[0]`` control periods (or until divergence), one trace row each.
-
-    ``wind``, ``tau`` (K, 3): m/s and N m at the control instants (held past the
-    end, as ``DisturbanceSeries.at``). Returns (rows written, divergence code).
-    """
-    row = np.empty(ROW_SIZE)
-    w0, w1, t0, t1 = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    f_cmd = np.empty(4)
-    k1, k2, k3, k4, xt = (
-        np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE),
-    )  # fmt: skip
-    w, td = np.empty(3), np.empty(3)
-    for k in range(trace_out.shape[0]):
-        _load_rows(wind, k, w0, w1)
-        _load_rows(tau, k, t0, t1)
-        code = _control_step(
-            x, cstate, ctrl_id, G, P, R, k, period, substeps, dt, w0, w1, t0, t1, row,
-            f_cmd, k1, k2, k3, k4, xt, w, td,
-        )  # fmt: skip
-        for i in range(ROW_SIZE):
-            trace_out[k, i] = row[i]
-        if code != DIV_NONE:
-            return k + 1, code
-    return trace_out.shape[0], DIV_NONE
+        row_out[C_WINDX + i] = _b(B, B_W0 + i, ln)
+    row_out[C_DISTX], row_out[C_DISTX + 1] = _b(B, B_T0, ln), _b(B, B_T0 + 1, ln)
 
 
 # --- metrics, accumulated on the fly (stviz.analysis.axis_metrics) -------------------
@@ -527,95 +488,246 @@ def _finish(acc: NDArray[np.float64], out: NDArray[np.float64]) -> None:
 
 
 @_kjit
-def _fly_vehicle(
+def _fly(
     x: NDArray[np.float64],
-    ctrl_id: int,
-    G: NDArray[np.float64],
-    P: NDArray[np.float64],
-    R: NDArray[np.float64],
-    wind: NDArray[np.float64],
-    tau: NDArray[np.float64],
-    period: float,
-    substeps: int,
-    dt: float,
-    n_steps: int,
-    metrics_from: float,
-    band_x: float,
-    band_y: float,
-    metrics_out: NDArray[np.float64],
-) -> tuple[int, int]:
-    """One vehicle of a batch: fly ``x`` (17,) in place, metrics (2, N_METRICS) into ``metrics_out``.
-
-    Returns (control steps flown, divergence code).
-    """
-    cstate = np.zeros(CSTATE_SIZE)
-    row = np.empty(ROW_SIZE)
-    w0, w1, t0, t1 = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    f_cmd = np.empty(4)
-    k1, k2, k3, k4, xt = (
-        np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE), np.empty(STATE_SIZE),
-    )  # fmt: skip
-    w, td = np.empty(3), np.empty(3)
-    acc_x, acc_y = np.empty(_A_SIZE), np.empty(_A_SIZE)
-    _acc_reset(acc_x)
-    _acc_reset(acc_y)
-    start = metrics_from - 1e-12  # the window of stviz.analysis.axis_metrics
-    steps, code = n_steps, DIV_NONE
-    for k in range(n_steps):
-        _load_rows(wind, k, w0, w1)
-        _load_rows(tau, k, t0, t1)
-        code = _control_step(
-            x, cstate, ctrl_id, G, P, R, k, period, substeps, dt, w0, w1, t0, t1, row,
-            f_cmd, k1, k2, k3, k4, xt, w, td,
-        )  # fmt: skip
-        t = row[C_T]
-        if t >= start:
-            t_next = (k + 1) * period
-            _accumulate(acc_x, t, row[C_X] - row[C_XREF], row[C_TAUY], band_x, t_next)
-            _accumulate(acc_y, t, row[C_Y] - row[C_YREF], row[C_TAUX], band_y, t_next)
-        if code != DIV_NONE:
-            steps = k + 1
-            break
-    _finish(acc_x, metrics_out[0])
-    _finish(acc_y, metrics_out[1])
-    return steps, code
-
-
-@_kjit_parallel
-def _run_batch(
-    x0: NDArray[np.float64],
-    G: NDArray[np.float64],
+    cstate: NDArray[np.float64],
     ctrl: NDArray[np.int64],
+    G: NDArray[np.float64],
     P: NDArray[np.float64],
     R: NDArray[np.float64],
     wind: NDArray[np.float64],
     wind_idx: NDArray[np.int64],
     tau: NDArray[np.float64],
     tau_idx: NDArray[np.int64],
+    d0: int,
+    k0: int,
+    n_steps: int,
     period: float,
     substeps: int,
     dt: float,
-    n_steps: int,
     metrics_from: float,
     bands: NDArray[np.float64],
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
-    """The compiled core of :func:`run_batch` (arrays already per vehicle and checked)."""
-    n = x0.shape[0]
-    metrics = np.empty((n, 2, N_METRICS))
-    div_time = np.full(n, np.nan)
-    div_code = np.zeros(n, dtype=np.int64)
-    final = np.empty((n, STATE_SIZE))
-    for v in prange(n):
-        x = x0[v].copy()
-        steps, code = _fly_vehicle(
-            x, ctrl[v], G[v], P[v], R[v], wind[wind_idx[v]], tau[tau_idx[v]], period, substeps, dt,
-            n_steps, metrics_from, bands[v, 0], bands[v, 1], metrics[v],
-        )  # fmt: skip
-        if code != DIV_NONE:
-            div_code[v] = code
-            div_time[v] = steps * period
-        final[v] = x
-    return metrics, div_time, div_code, final
+    trace: NDArray[np.float64],
+    metrics: NDArray[np.float64],
+    steps_out: NDArray[np.int64],
+    code_out: NDArray[np.int64],
+) -> None:
+    """The one compiled loop: fly N vehicles, LANES at a time, ``n_steps`` control periods from instant ``k0``.
+
+    Every path steps through here: :func:`control_step` (one vehicle, one
+    period), :func:`simulate` (one vehicle, a whole run with its trace) and
+    :func:`run_batch` (N vehicles, metrics only, on several threads).
+
+    Per vehicle v: ``x`` (N, 17) state and ``cstate`` (N, CSTATE_SIZE)
+    controller state, both updated in place (at divergence they keep the
+    diverged values); ``ctrl`` (N,) controller id; ``G`` (N, GAINS_SIZE);
+    ``P`` (N, PARAM_SIZE); ``R`` (N, REF_SIZE); the wind ``wind[wind_idx[v]]``
+    and torque ``tau[tau_idx[v]]``, (K, 3) series whose row i is control instant
+    ``d0 + i`` (held at their last row); ``bands`` (N, 2) settling bands m.
+    Outputs: ``trace`` (N, n_steps, ROW_SIZE) rows, or (0, ...) for none;
+    ``metrics`` (N, 2, N_METRICS) over t >= ``metrics_from``, or (0, ...) for
+    none; ``steps_out`` (N,) periods flown; ``code_out`` (N,) ``DIV_*``.
+    A vehicle stops at divergence; the row of the diverging period is its last.
+    """
+    n = x.shape[0]
+    B = np.zeros(KB_ROWS * LANES)
+    rows = np.empty((LANES, ROW_SIZE))
+    acc = np.empty((LANES, 2, _A_SIZE))
+    active = np.zeros(LANES, dtype=np.bool_)
+    lane_ctrl = np.zeros(LANES, dtype=np.int64)
+    with_trace = trace.shape[0] > 0
+    with_metrics = metrics.shape[0] > 0
+    start = metrics_from - 1e-12  # the window of stviz.analysis.axis_metrics
+    last_w, last_t = wind.shape[1] - 1, tau.shape[1] - 1
+    for b0 in range(0, n, LANES):
+        m = min(LANES, n - b0)
+        for ln in range(m):
+            v = b0 + ln
+            for i in range(STATE_SIZE):
+                B[(B_X + i) * LANES + ln] = x[v, i]
+            for i in range(PARAM_SIZE):
+                B[(B_P + i) * LANES + ln] = P[v, i]
+            for i in range(GAINS_SIZE):
+                B[(KB_G + i) * LANES + ln] = G[v, i]
+            for i in range(REF_SIZE):
+                B[(KB_R + i) * LANES + ln] = R[v, i]
+            for i in range(CSTATE_SIZE):
+                B[(KB_CS + i) * LANES + ln] = cstate[v, i]
+            lane_ctrl[ln] = ctrl[v]
+            active[ln] = True
+            steps_out[v] = n_steps
+            code_out[v] = DIV_NONE
+            _acc_reset(acc[ln, 0])
+            _acc_reset(acc[ln, 1])
+        live = m
+        for j in range(n_steps):
+            k = k0 + j
+            i0 = max(0, k - d0)
+            ja, jb = min(i0, last_w), min(i0 + 1, last_w)
+            ta, tb = min(i0, last_t), min(i0 + 1, last_t)
+            for ln in range(m):
+                if active[ln]:
+                    wi, ti = wind_idx[b0 + ln], tau_idx[b0 + ln]
+                    for i in range(3):
+                        B[(B_W0 + i) * LANES + ln] = wind[wi, ja, i]
+                        B[(B_W1 + i) * LANES + ln] = wind[wi, jb, i]
+                        B[(B_T0 + i) * LANES + ln] = tau[ti, ta, i]
+                        B[(B_T1 + i) * LANES + ln] = tau[ti, tb, i]
+                    _control_lane(B, ln, lane_ctrl[ln], k, period, rows[ln])
+            integrate_block(B, m, substeps, dt)
+            for ln in range(m):
+                if not active[ln]:
+                    continue
+                v = b0 + ln
+                row = rows[ln]
+                code = _divergence(lane_state(B, ln), row[C_XREF], row[C_YREF], row[C_ZREF])
+                if with_trace:
+                    for i in range(ROW_SIZE):
+                        trace[v, j, i] = row[i]
+                if with_metrics and row[C_T] >= start:
+                    t_next = (k + 1) * period
+                    _accumulate(
+                        acc[ln, 0], row[C_T], row[C_X] - row[C_XREF], row[C_TAUY], bands[v, 0], t_next
+                    )
+                    _accumulate(
+                        acc[ln, 1], row[C_T], row[C_Y] - row[C_YREF], row[C_TAUX], bands[v, 1], t_next
+                    )
+                if code != DIV_NONE:
+                    steps_out[v] = j + 1
+                    code_out[v] = code
+                    active[ln] = False
+                    live -= 1
+                    for i in range(STATE_SIZE):
+                        x[v, i] = B[(B_X + i) * LANES + ln]
+                        # a benign state for the idle lane, which still rides along in integrate_block
+                        B[(B_X + i) * LANES + ln] = 1.0 if i == 6 else 0.0
+                    for i in range(CSTATE_SIZE):
+                        cstate[v, i] = B[(KB_CS + i) * LANES + ln]
+            if live == 0:
+                break
+        for ln in range(m):
+            v = b0 + ln
+            if active[ln]:
+                for i in range(STATE_SIZE):
+                    x[v, i] = B[(B_X + i) * LANES + ln]
+                for i in range(CSTATE_SIZE):
+                    cstate[v, i] = B[(KB_CS + i) * LANES + ln]
+            if with_metrics:
+                _finish(acc[ln, 0], metrics[v, 0])
+                _finish(acc[ln, 1], metrics[v, 1])
+            active[ln] = False
+
+
+# --- Python faces ---------------------------------------------------------------------
+_NO_TRACE = np.empty((0, 1, ROW_SIZE))
+_NO_METRICS = np.empty((0, 2, N_METRICS))
+_ONE_INDEX = np.zeros(1, dtype=np.int64)
+_NO_BANDS = np.zeros((1, 2))
+
+
+def _in(a: Any, dtype: type = np.float64) -> NDArray[Any]:
+    """An input array as the compiled loop takes it: C-contiguous and writable (copied if not).
+
+    numba compiles a separate machine-code specialisation for read-only arrays
+    (broadcasts, memory maps): one layout keeps it to one compile.
+    """
+    return np.require(a, dtype=dtype, requirements=["C", "W"])
+
+
+def _in_row(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """An input vector as one vehicle's row (1, n)."""
+    return _in(a).reshape(1, -1)
+
+
+def _out_row(a: NDArray[np.float64], name: str) -> NDArray[np.float64]:
+    """An output (or in-place) vector as one vehicle's row (1, n): a view, so writes reach ``a``."""
+    if a.dtype != np.float64 or not a.flags.c_contiguous or not a.flags.writeable:
+        raise ValueError(f"{name} must be a writable C-contiguous float64 array")
+    return a.reshape(1, -1)
+
+
+def _fly_one(
+    x: NDArray[np.float64],
+    cstate: NDArray[np.float64],
+    ctrl_id: int,
+    G: NDArray[np.float64],
+    P: NDArray[np.float64],
+    R: NDArray[np.float64],
+    wind: NDArray[np.float64],
+    tau: NDArray[np.float64],
+    k0: int,
+    period: float,
+    substeps: int,
+    dt: float,
+    rows: NDArray[np.float64],
+) -> tuple[int, int]:
+    """One vehicle through :func:`_fly` from instant ``k0``, ``rows.shape[1]`` periods, (K, 3)
+    series starting at ``k0``; the trace into ``rows`` (1, n, ROW_SIZE). Returns (periods, code)."""
+    steps, code = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    _fly(
+        _out_row(x, "x"), _out_row(cstate, "cstate"), np.full(1, ctrl_id, dtype=np.int64),
+        _in_row(G), _in_row(P), _in_row(R), _in(wind)[None], _ONE_INDEX, _in(tau)[None], _ONE_INDEX,
+        int(k0), int(k0), rows.shape[1], float(period), int(substeps), float(dt), 0.0, _NO_BANDS,
+        rows, _NO_METRICS, steps, code,
+    )  # fmt: skip
+    return int(steps[0]), int(code[0])
+
+
+def control_step(
+    x: NDArray[np.float64],
+    cstate: NDArray[np.float64],
+    ctrl_id: int,
+    G: NDArray[np.float64],
+    P: NDArray[np.float64],
+    R: NDArray[np.float64],
+    k: int,
+    period: float,
+    substeps: int,
+    dt: float,
+    wind0: NDArray[np.float64],
+    wind1: NDArray[np.float64],
+    tau0: NDArray[np.float64],
+    tau1: NDArray[np.float64],
+    row_out: NDArray[np.float64],
+) -> int:
+    """One control period from control instant ``k``: what ``Simulation.step()`` does.
+
+    Samples the reference at t = k * period, computes the command for state ``x``
+    (17,) with controller ``ctrl_id`` (``CTRL_*``), writes the trace row
+    (ROW_SIZE,) of that instant into ``row_out``, integrates ``x`` in place over
+    the period (``substeps`` RK4 steps of ``dt``, wind and matched torque going
+    linearly from ``*0`` to ``*1``) and updates the controller state ``cstate``
+    (CSTATE_SIZE,) in place. Returns the divergence code (``DIV_*``) of the new
+    state: nonzero means the run diverged at t = (k + 1) * period.
+    One vehicle through the batch loop :func:`_fly`.
+    """
+    rows = _out_row(row_out, "row_out").reshape(1, 1, ROW_SIZE)
+    wind, tau = np.stack((wind0, wind1)), np.stack((tau0, tau1))
+    return _fly_one(x, cstate, ctrl_id, G, P, R, wind, tau, k, period, substeps, dt, rows)[1]
+
+
+def simulate(
+    x: NDArray[np.float64],
+    cstate: NDArray[np.float64],
+    ctrl_id: int,
+    G: NDArray[np.float64],
+    P: NDArray[np.float64],
+    R: NDArray[np.float64],
+    period: float,
+    substeps: int,
+    dt: float,
+    wind: NDArray[np.float64],
+    tau: NDArray[np.float64],
+    trace_out: NDArray[np.float64],
+) -> tuple[int, int]:
+    """Fly ``trace_out.shape[0]`` control periods (or until divergence), one trace row each.
+
+    ``x`` (17,) and ``cstate`` are updated in place; ``wind``, ``tau`` (K, 3):
+    m/s and N m at the control instants (held past the end, as
+    ``DisturbanceSeries.at``). Returns (rows written, divergence code).
+    """
+    rows = _out_row(trace_out, "trace_out").reshape(1, trace_out.shape[0], ROW_SIZE)
+    return _fly_one(x, cstate, ctrl_id, G, P, R, wind, tau, 0, period, substeps, dt, rows)
 
 
 # --- Python side ------------------------------------------------------------------
@@ -636,7 +748,7 @@ def run_batch(
     metrics_from: float,
     bands: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
-    """Fly N vehicles through :func:`control_step`'s code, in parallel over vehicles (``numba.prange``).
+    """Fly N vehicles through :func:`control_step`'s code, in parallel over blocks of vehicles (threads).
 
     N is ``len(wind_idx)``. Per vehicle: ``x0`` (N, 17) initial state, ``G`` (N,
     GAINS_SIZE) gains, ``ctrl`` (N,) controller id, ``P`` (N, PARAM_SIZE) vehicle,
@@ -653,8 +765,9 @@ def run_batch(
     Returns ``metrics`` (N, 2, N_METRICS), x then y, over the samples with
     t >= metrics_from (indices ``M_*``; a settling time never reached is NaN),
     ``div_time`` (N,) s or NaN, ``div_code`` (N,) ``DIV_*``, ``final_state`` (N, 17).
+    Threads: :func:`batch_threads`.
     """
-    wind_idx = np.ascontiguousarray(wind_idx, dtype=np.int64)
+    wind_idx = _in(wind_idx, np.int64)
     n = wind_idx.shape[0]
 
     def per_vehicle(a: Any, width: int, dtype: type = np.float64) -> NDArray[Any]:
@@ -663,41 +776,67 @@ def run_batch(
             a = np.broadcast_to(a, (n, width))
         if a.shape != (n, width):
             raise ValueError(f"expected shape ({n}, {width}) or ({width},), got {a.shape}")
-        return np.ascontiguousarray(a)
+        return _in(a, dtype)
 
-    ctrl_arr = np.ascontiguousarray(np.broadcast_to(np.asarray(ctrl, dtype=np.int64), (n,)))
+    ctrl_arr = _in(np.broadcast_to(np.asarray(ctrl, dtype=np.int64), (n,)), np.int64)
     if np.any((ctrl_arr < 0) | (ctrl_arr >= len(CONTROLLERS))):
         raise ValueError(f"controller ids must be in 0..{len(CONTROLLERS) - 1}")
-    wind = np.ascontiguousarray(wind, dtype=np.float64)
-    tau = np.ascontiguousarray(tau, dtype=np.float64)
+    wind = _in(wind)
+    tau = _in(tau)
     if tau.ndim == 2:
         tau = tau[None]
         tau_idx = np.zeros(n, dtype=np.int64)
     elif tau_idx is None:
         raise ValueError("tau of shape (T, K, 3) needs tau_idx")
-    tau_idx = np.ascontiguousarray(tau_idx, dtype=np.int64)
+    tau_idx = _in(tau_idx, np.int64)
     if wind.ndim != 3 or wind.shape[2] != 3 or tau.shape[2] != 3:
         raise ValueError("wind must be (S, K, 3) and tau (K, 3) or (T, K, 3)")
     for name, idx, size in (("wind_idx", wind_idx, wind.shape[0]), ("tau_idx", tau_idx, tau.shape[0])):
         if idx.shape != (n,) or (n and (idx.min() < 0 or idx.max() >= size)):
             raise ValueError(f"{name}: {n} indices in 0..{size - 1} expected")
-    return _run_batch(  # type: ignore[no-any-return]
-        per_vehicle(x0, STATE_SIZE),
-        per_vehicle(G, GAINS_SIZE),
+    x = per_vehicle(x0, STATE_SIZE).copy()
+    arrays = (
+        x,
+        np.zeros((n, CSTATE_SIZE)),
         ctrl_arr,
+        per_vehicle(G, GAINS_SIZE),
         per_vehicle(P, PARAM_SIZE),
         per_vehicle(R, REF_SIZE),
-        wind,
-        wind_idx,
-        tau,
-        tau_idx,
-        float(period),
-        int(substeps),
-        float(dt),
-        int(n_steps),
-        float(metrics_from),
-        per_vehicle(bands, 2),
     )
+    bands_arr = per_vehicle(bands, 2)
+    metrics = np.empty((n, 2, N_METRICS))
+    steps = np.zeros(n, dtype=np.int64)
+    codes = np.zeros(n, dtype=np.int64)
+
+    def fly(a: int, b: int) -> None:
+        _fly(
+            *(arr[a:b] for arr in arrays), wind, wind_idx[a:b], tau, tau_idx[a:b],
+            0, 0, int(n_steps), float(period), int(substeps), float(dt), float(metrics_from),
+            bands_arr[a:b], _NO_TRACE, metrics[a:b], steps[a:b], codes[a:b],
+        )  # fmt: skip
+
+    # threads, not processes: _fly releases the GIL; a chunk is whole blocks of LANES vehicles
+    workers = min(batch_threads(), max(1, -(-n // LANES)))
+    if workers <= 1:
+        fly(0, n)
+    else:
+        chunk = LANES * max(1, min(8, -(-n // (LANES * workers * 4))))
+        with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="stviz-batch") as pool:
+            for f in [pool.submit(fly, a, min(n, a + chunk)) for a in range(0, n, chunk)]:
+                f.result()
+    div_time = np.where(codes != DIV_NONE, steps * float(period), np.nan)
+    return metrics, div_time, codes, x
+
+
+def batch_threads() -> int:
+    """Threads :func:`run_batch` flies on: the usable cores (``STVIZ_THREADS`` overrides)."""
+    env = os.environ.get("STVIZ_THREADS", "")
+    if env.strip().isdigit() and int(env) > 0:
+        return int(env)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
 
 
 @dataclass(frozen=True)
@@ -860,11 +999,8 @@ def batch_from_preset(
 
     s = preset.sim
     distinct = list(dict.fromkeys(seed_list))
-    series = [
-        DisturbanceSeries.generate(preset.wind, preset.matched, s.duration, s.control_period, seed)
-        for seed in distinct
-    ]
-    wind = np.stack([sr.wind_speed * sr.wind_unit for sr in series])
+    wind = np.stack([wind_draw(preset.wind, s.duration, s.control_period, seed) for seed in distinct])
+    tau = matched_torque(preset.matched, sample_times(s.duration, s.control_period))
     period = s.control_period
     substeps = max(1, int(round(period / s.dt)))  # as Simulation
     reference = preset.build_reference()
@@ -878,7 +1014,7 @@ def batch_from_preset(
         ref=np.tile(pack_reference(reference), (n_veh, 1)),
         wind=wind,
         wind_idx=np.array([distinct.index(seed_list[c[2]]) for c in combos], dtype=np.int64),
-        tau=series[0].tau.copy(),
+        tau=tau,
         period=period,
         substeps=substeps,
         dt=period / substeps,
@@ -946,6 +1082,7 @@ __all__ = [
     "KernelRun",
     "Vehicle",
     "batch_from_preset",
+    "batch_threads",
     "check_state",
     "control_step",
     "controller_id",

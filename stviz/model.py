@@ -184,6 +184,25 @@ def mix(
     return f
 
 
+@partial(_njit_numpy_div, inline="always")
+def mix_values(
+    thrust: float, tau_x: float, tau_y: float, tau_z: float, arm: float, d: float, fmax: float
+) -> tuple[float, float, float, float]:
+    """:func:`mix` on scalars: arm length ``arm`` m, yaw coefficient ``d`` m, rotor limit ``fmax`` N."""
+    a = 0.5 * (thrust + tau_z / d)  # f1 + f3
+    b = 0.5 * (thrust - tau_z / d)  # f2 + f4
+    f1 = 0.5 * (a - tau_x / arm)
+    f3 = 0.5 * (a + tau_x / arm)
+    f2 = 0.5 * (b + tau_y / arm)
+    f4 = 0.5 * (b - tau_y / arm)
+    return (
+        min(fmax, max(0.0, f1)),
+        min(fmax, max(0.0, f2)),
+        min(fmax, max(0.0, f3)),
+        min(fmax, max(0.0, f4)),
+    )
+
+
 @_njit_numpy_div
 def mix_into(
     thrust: float,
@@ -194,17 +213,9 @@ def mix_into(
     f: NDArray[np.float64],
 ) -> None:
     """:func:`mix` writing the rotor thrusts into ``f`` (4,) instead of a new array."""
-    arm = params[P_ARM]
-    d = params[P_YAW]
-    fmax = params[P_FMAX]
-    a = 0.5 * (thrust + tau_z / d)  # f1 + f3
-    b = 0.5 * (thrust - tau_z / d)  # f2 + f4
-    f[0] = 0.5 * (a - tau_x / arm)
-    f[2] = 0.5 * (a + tau_x / arm)
-    f[1] = 0.5 * (b + tau_y / arm)
-    f[3] = 0.5 * (b - tau_y / arm)
-    for i in range(4):
-        f[i] = min(fmax, max(0.0, f[i]))
+    f[0], f[1], f[2], f[3] = mix_values(
+        thrust, tau_x, tau_y, tau_z, params[P_ARM], params[P_YAW], params[P_FMAX]
+    )
 
 
 @njit
@@ -223,6 +234,252 @@ def rotor_wrench(
 
 
 # --- dynamics -----------------------------------------------------------------
+# The plant is written once, on tuples of floats (``_rhs``, ``_rk4_step``), so
+# that numba keeps the state in registers. Two loops call it: ``integrate_block``
+# steps up to LANES vehicles side by side and is what every compiled path runs
+# (the dashboard and ``stviz run`` with one vehicle, batch sweeps with LANES);
+# ``integrate`` and ``derivative`` are its array-shaped faces for one vehicle.
+
+#: vehicles per block: the lanes ``integrate_block`` steps side by side (SIMD across vehicles)
+LANES = 8
+
+# Block layout: a flat float array of rows, each row LANES wide (row r, lane l at
+# r * LANES + l), so that lane l of every row is at a constant offset and the
+# compiler can step the lanes together. The kernel appends its own rows after these.
+B_X = 0  #: state, STATE_SIZE rows
+B_F = B_X + STATE_SIZE  #: rotor thrust command (N), 4 rows
+B_W0 = B_F + 4  #: wind (m/s, world) at the start of the interval, 3 rows
+B_W1 = B_W0 + 3  #: wind at its end
+B_T0 = B_W1 + 3  #: matched torque disturbance (N m, body) at the start, 3 rows
+B_T1 = B_T0 + 3  #: at the end
+B_P = B_T1 + 3  #: vehicle parameters (``P_*``), PARAM_SIZE rows
+BLOCK_ROWS = B_P + PARAM_SIZE
+
+
+@partial(_njit_numpy_div, inline="always")
+def _rhs(
+    s: tuple[float, ...],
+    fc: tuple[float, float, float, float],
+    w: tuple[float, float, float],
+    td: tuple[float, float, float],
+    pp: tuple[float, ...],
+) -> tuple[float, ...]:
+    """State derivative (17-tuple) of state ``s`` (17-tuple) under rotor command ``fc`` (N),
+    world wind ``w`` (m/s), body torque disturbance ``td`` (N m), parameters ``pp`` (``P_*``)."""
+    qw, qx, qy, qz = s[6], s[7], s[8], s[9]
+    p, q, r = s[10], s[11], s[12]
+    f1, f2, f3, f4 = s[13], s[14], s[15], s[16]
+    inv_m = pp[P_INV_MASS]
+    ixx, iyy, izz = pp[P_IXX], pp[P_IYY], pp[P_IZZ]
+    # RK4 stages see |q| = 1 + O(dt^2): divide R(q)'s z column by |q|^2, one division, no sqrt
+    inv_n2 = 1.0 / (qw * qw + qx * qx + qy * qy + qz * qz)
+
+    # rotor wrench (rotor_wrench)
+    arm, d = pp[P_ARM], pp[P_YAW]
+    u = f1 + f2 + f3 + f4
+    tx = arm * (f3 - f1)
+    ty = arm * (f2 - f4)
+    tz = d * ((f1 + f3) - (f2 + f4))
+
+    # body z axis in world = third column of R(q)
+    bzx = 2.0 * (qx * qz + qw * qy) * inv_n2
+    bzy = 2.0 * (qy * qz - qw * qx) * inv_n2
+    bzz = (qw * qw - qx * qx - qy * qy + qz * qz) * inv_n2
+
+    # air-relative drag: the wind force of DESIGN §5
+    rvx, rvy, rvz = w[0] - s[3], w[1] - s[4], w[2] - s[5]
+    c = pp[P_CLIN] + pp[P_CQUAD] * math.sqrt(rvx * rvx + rvy * rvy + rvz * rvz)
+
+    taum = pp[P_TAUM]
+    lag = taum > 0.0
+    return (
+        s[3],
+        s[4],
+        s[5],
+        (u * bzx + c * rvx) * inv_m,
+        (u * bzy + c * rvy) * inv_m,
+        (u * bzz + c * rvz) * inv_m - pp[P_G],
+        0.5 * (-qx * p - qy * q - qz * r),
+        0.5 * (qw * p + qy * r - qz * q),
+        0.5 * (qw * q - qx * r + qz * p),
+        0.5 * (qw * r + qx * q - qy * p),
+        # J w' = tau + tau_dist - w x J w   (gyroscopic term stays in the plant)
+        (tx + td[0] - (q * izz * r - r * iyy * q)) * pp[P_INV_IXX],
+        (ty + td[1] - (r * ixx * p - p * izz * r)) * pp[P_INV_IYY],
+        (tz + td[2] - (p * iyy * q - q * ixx * p)) * pp[P_INV_IZZ],
+        (fc[0] - f1) / taum if lag else 0.0,
+        (fc[1] - f2) / taum if lag else 0.0,
+        (fc[2] - f3) / taum if lag else 0.0,
+        (fc[3] - f4) / taum if lag else 0.0,
+    )
+
+
+@partial(_njit_numpy_div, inline="always")
+def _axpy(s: tuple[float, ...], h: float, k: tuple[float, ...]) -> tuple[float, ...]:
+    """s + h k for 17-tuples."""
+    return (
+        s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4],
+        s[5] + h * k[5], s[6] + h * k[6], s[7] + h * k[7], s[8] + h * k[8], s[9] + h * k[9],
+        s[10] + h * k[10], s[11] + h * k[11], s[12] + h * k[12], s[13] + h * k[13],
+        s[14] + h * k[14], s[15] + h * k[15], s[16] + h * k[16],
+    )  # fmt: skip
+
+
+@partial(_njit_numpy_div, inline="always")
+def _rk4_combine(
+    s: tuple[float, ...],
+    h6: float,
+    a: tuple[float, ...],
+    b: tuple[float, ...],
+    c: tuple[float, ...],
+    d: tuple[float, ...],
+) -> tuple[float, ...]:
+    """s + h6 (a + 2 b + 2 c + d) for 17-tuples, then the quaternion renormalised."""
+    x0 = s[0] + h6 * (a[0] + 2.0 * b[0] + 2.0 * c[0] + d[0])
+    x1 = s[1] + h6 * (a[1] + 2.0 * b[1] + 2.0 * c[1] + d[1])
+    x2 = s[2] + h6 * (a[2] + 2.0 * b[2] + 2.0 * c[2] + d[2])
+    x3 = s[3] + h6 * (a[3] + 2.0 * b[3] + 2.0 * c[3] + d[3])
+    x4 = s[4] + h6 * (a[4] + 2.0 * b[4] + 2.0 * c[4] + d[4])
+    x5 = s[5] + h6 * (a[5] + 2.0 * b[5] + 2.0 * c[5] + d[5])
+    x6 = s[6] + h6 * (a[6] + 2.0 * b[6] + 2.0 * c[6] + d[6])
+    x7 = s[7] + h6 * (a[7] + 2.0 * b[7] + 2.0 * c[7] + d[7])
+    x8 = s[8] + h6 * (a[8] + 2.0 * b[8] + 2.0 * c[8] + d[8])
+    x9 = s[9] + h6 * (a[9] + 2.0 * b[9] + 2.0 * c[9] + d[9])
+    x10 = s[10] + h6 * (a[10] + 2.0 * b[10] + 2.0 * c[10] + d[10])
+    x11 = s[11] + h6 * (a[11] + 2.0 * b[11] + 2.0 * c[11] + d[11])
+    x12 = s[12] + h6 * (a[12] + 2.0 * b[12] + 2.0 * c[12] + d[12])
+    x13 = s[13] + h6 * (a[13] + 2.0 * b[13] + 2.0 * c[13] + d[13])
+    x14 = s[14] + h6 * (a[14] + 2.0 * b[14] + 2.0 * c[14] + d[14])
+    x15 = s[15] + h6 * (a[15] + 2.0 * b[15] + 2.0 * c[15] + d[15])
+    x16 = s[16] + h6 * (a[16] + 2.0 * b[16] + 2.0 * c[16] + d[16])
+    n = math.sqrt(x6 * x6 + x7 * x7 + x8 * x8 + x9 * x9)
+    return (x0, x1, x2, x3, x4, x5, x6 / n, x7 / n, x8 / n, x9 / n, x10, x11, x12, x13, x14, x15, x16)
+
+
+@partial(_njit_numpy_div, inline="always")
+def lane_state(B: NDArray[np.float64], lane: int) -> tuple[float, ...]:
+    """The state (17-tuple) of ``lane`` in block ``B``."""
+    o = B_X * LANES + lane
+    L = LANES
+    return (
+        B[o], B[o + L], B[o + 2 * L], B[o + 3 * L], B[o + 4 * L], B[o + 5 * L], B[o + 6 * L],
+        B[o + 7 * L], B[o + 8 * L], B[o + 9 * L], B[o + 10 * L], B[o + 11 * L], B[o + 12 * L],
+        B[o + 13 * L], B[o + 14 * L], B[o + 15 * L], B[o + 16 * L],
+    )  # fmt: skip
+
+
+@partial(_njit_numpy_div, inline="always")
+def _store_state(B: NDArray[np.float64], lane: int, s: tuple[float, ...]) -> None:
+    o = B_X * LANES + lane
+    L = LANES
+    B[o], B[o + L], B[o + 2 * L], B[o + 3 * L], B[o + 4 * L], B[o + 5 * L] = (
+        s[0],
+        s[1],
+        s[2],
+        s[3],
+        s[4],
+        s[5],
+    )
+    B[o + 6 * L], B[o + 7 * L], B[o + 8 * L], B[o + 9 * L] = s[6], s[7], s[8], s[9]
+    B[o + 10 * L], B[o + 11 * L], B[o + 12 * L] = s[10], s[11], s[12]
+    B[o + 13 * L], B[o + 14 * L], B[o + 15 * L], B[o + 16 * L] = s[13], s[14], s[15], s[16]
+
+
+@partial(_njit_numpy_div, inline="always")
+def lane_params(B: NDArray[np.float64], lane: int) -> tuple[float, ...]:
+    """The vehicle parameters (PARAM_SIZE-tuple, ``P_*``) of ``lane`` in block ``B``."""
+    o = B_P * LANES + lane
+    L = LANES
+    return (
+        B[o], B[o + L], B[o + 2 * L], B[o + 3 * L], B[o + 4 * L], B[o + 5 * L], B[o + 6 * L],
+        B[o + 7 * L], B[o + 8 * L], B[o + 9 * L], B[o + 10 * L], B[o + 11 * L], B[o + 12 * L],
+        B[o + 13 * L], B[o + 14 * L],
+    )  # fmt: skip
+
+
+@partial(_njit_numpy_div, inline="always")
+def _lane3(B: NDArray[np.float64], row: int, lane: int, frac: float) -> tuple[float, float, float]:
+    """Rows ``row..row+2`` at the start of the interval plus ``frac`` of the way to the end rows.
+
+    ``row`` is B_W0 or B_T0; the end values are the three rows after (B_W1, B_T1).
+    """
+    o = row * LANES + lane
+    e = o + 3 * LANES
+    L = LANES
+    return (
+        B[o] + frac * (B[e] - B[o]),
+        B[o + L] + frac * (B[e + L] - B[o + L]),
+        B[o + 2 * L] + frac * (B[e + 2 * L] - B[o + 2 * L]),
+    )
+
+
+@_njit_numpy_div
+def integrate_block(B: NDArray[np.float64], n: int, n_steps: int, dt: float) -> None:
+    """Advance lanes ``0..n-1`` of block ``B`` (n <= LANES) by ``n_steps`` RK4 steps of ``dt`` s.
+
+    Each lane holds the command (rows B_F) for the whole interval (the
+    zero-order hold of the control period); its wind and torque disturbance go
+    linearly from rows B_W0, B_T0 to B_W1, B_T1 across the interval, so each RK4
+    stage sees a smooth input and keeps fourth order. With no motor lag the
+    rotor thrusts are set to the command at once. Lanes are independent: a lane
+    gives the same bits whichever other lanes fly beside it.
+    """
+    L = LANES
+    for lane in range(n):
+        if B[(B_P + P_TAUM) * L + lane] <= 0.0:
+            for i in range(4):
+                B[(B_X + 13 + i) * L + lane] = B[(B_F + i) * L + lane]
+    span = n_steps * dt
+    h, hh, h6 = dt, 0.5 * dt, dt / 6.0
+    for step in range(n_steps):
+        fa = step * dt / span
+        fm = (step + 0.5) * dt / span
+        fb = (step + 1) * dt / span
+        for lane in range(n):  # the loop the compiler runs across SIMD lanes
+            s = lane_state(B, lane)
+            pp = lane_params(B, lane)
+            o = B_F * L + lane
+            fc = (B[o], B[o + L], B[o + 2 * L], B[o + 3 * L])
+            wm, tm = _lane3(B, B_W0, lane, fm), _lane3(B, B_T0, lane, fm)
+            k1 = _rhs(s, fc, _lane3(B, B_W0, lane, fa), _lane3(B, B_T0, lane, fa), pp)
+            k2 = _rhs(_axpy(s, hh, k1), fc, wm, tm, pp)
+            k3 = _rhs(_axpy(s, hh, k2), fc, wm, tm, pp)
+            k4 = _rhs(_axpy(s, h, k3), fc, _lane3(B, B_W0, lane, fb), _lane3(B, B_T0, lane, fb), pp)
+            _store_state(B, lane, _rk4_combine(s, h6, k1, k2, k3, k4))
+
+
+@partial(_njit_numpy_div, inline="always")
+def pack_lane(
+    B: NDArray[np.float64],
+    lane: int,
+    x: NDArray[np.float64],
+    f_cmd: NDArray[np.float64],
+    wind0: NDArray[np.float64],
+    wind1: NDArray[np.float64],
+    tau0: NDArray[np.float64],
+    tau1: NDArray[np.float64],
+    params: NDArray[np.float64],
+) -> None:
+    """Write one vehicle's state, command, disturbances and parameters into ``lane`` of ``B``."""
+    L = LANES
+    for i in range(STATE_SIZE):
+        B[(B_X + i) * L + lane] = x[i]
+    for i in range(4):
+        B[(B_F + i) * L + lane] = f_cmd[i]
+    for i in range(3):
+        B[(B_W0 + i) * L + lane] = wind0[i]
+        B[(B_W1 + i) * L + lane] = wind1[i]
+        B[(B_T0 + i) * L + lane] = tau0[i]
+        B[(B_T1 + i) * L + lane] = tau1[i]
+    for i in range(PARAM_SIZE):
+        B[(B_P + i) * L + lane] = params[i]
+
+
+def new_block(rows: int = BLOCK_ROWS) -> NDArray[np.float64]:
+    """A zeroed block of ``rows`` rows (BLOCK_ROWS, or more for a caller's own rows)."""
+    return np.zeros(rows * LANES)
+
+
 @_njit_numpy_div
 def derivative(
     x: NDArray[np.float64],
@@ -232,48 +489,18 @@ def derivative(
     params: NDArray[np.float64],
     out: NDArray[np.float64],
 ) -> None:
-    """Time derivative of the state (17,) into ``out``.
+    """Time derivative of the state (17,) into ``out`` (the plant of ``integrate_block``, one vehicle).
 
     ``f_cmd`` (4,) N rotor thrust command; ``wind`` (3,) m/s world wind velocity;
     ``tau_dist`` (3,) N m body torque disturbance (the matched channel).
     """
-    inv_m = params[P_INV_MASS]
-    g = params[P_G]
-    ixx, iyy, izz = params[P_IXX], params[P_IYY], params[P_IZZ]
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    # RK4 stages see |q| = 1 + O(dt^2): divide R(q)'s z column by |q|^2, one division, no sqrt
-    inv_n2 = 1.0 / (qw * qw + qx * qx + qy * qy + qz * qz)
-    p, q, r = x[10], x[11], x[12]
-
-    u, tx, ty, tz = rotor_wrench(x[13], x[14], x[15], x[16], params)
-
-    # body z axis in world = third column of R(q)
-    bzx = 2.0 * (qx * qz + qw * qy) * inv_n2
-    bzy = 2.0 * (qy * qz - qw * qx) * inv_n2
-    bzz = (qw * qw - qx * qx - qy * qy + qz * qz) * inv_n2
-
-    # air-relative drag: the wind force of DESIGN §5
-    rvx, rvy, rvz = wind[0] - x[3], wind[1] - x[4], wind[2] - x[5]
-    c = params[P_CLIN] + params[P_CQUAD] * math.sqrt(rvx * rvx + rvy * rvy + rvz * rvz)
-
-    out[0], out[1], out[2] = x[3], x[4], x[5]
-    out[3] = (u * bzx + c * rvx) * inv_m
-    out[4] = (u * bzy + c * rvy) * inv_m
-    out[5] = (u * bzz + c * rvz) * inv_m - g
-
-    out[6] = 0.5 * (-qx * p - qy * q - qz * r)
-    out[7] = 0.5 * (qw * p + qy * r - qz * q)
-    out[8] = 0.5 * (qw * q - qx * r + qz * p)
-    out[9] = 0.5 * (qw * r + qx * q - qy * p)
-
-    # J w' = tau + tau_dist - w x J w   (gyroscopic term stays in the plant)
-    out[10] = (tx + tau_dist[0] - (q * izz * r - r * iyy * q)) * params[P_INV_IXX]
-    out[11] = (ty + tau_dist[1] - (r * ixx * p - p * izz * r)) * params[P_INV_IYY]
-    out[12] = (tz + tau_dist[2] - (p * iyy * q - q * ixx * p)) * params[P_INV_IZZ]
-
-    taum = params[P_TAUM]
-    for i in range(4):
-        out[13 + i] = (f_cmd[i] - x[13 + i]) / taum if taum > 0.0 else 0.0
+    B = np.zeros(BLOCK_ROWS * LANES)
+    pack_lane(B, 0, x, f_cmd, wind, wind, tau_dist, tau_dist, params)
+    o = B_F * LANES
+    fc = (B[o], B[o + LANES], B[o + 2 * LANES], B[o + 3 * LANES])
+    k = _rhs(lane_state(B, 0), fc, _lane3(B, B_W0, 0, 0.0), _lane3(B, B_T0, 0, 0.0), lane_params(B, 0))
+    for i in range(STATE_SIZE):
+        out[i] = k[i]
 
 
 @_njit_numpy_div
@@ -288,82 +515,17 @@ def integrate(
     tau1: NDArray[np.float64],
     params: NDArray[np.float64],
 ) -> None:
-    """Advance ``x`` in place by ``n_steps`` classical RK4 steps of ``dt`` seconds.
+    """Advance ``x`` (17,) in place by ``n_steps`` classical RK4 steps of ``dt`` seconds.
 
-    The command is held (zero-order hold of the control period). Wind and
-    torque disturbance vary linearly from ``*0`` to ``*1`` across the interval,
-    so each RK4 stage sees a smooth input and keeps fourth order.
-    With no motor lag the rotor thrusts are set to the command at once.
+    One vehicle through :func:`integrate_block` (see there: command held, wind
+    and torque disturbance linear from ``*0`` to ``*1`` across the interval).
     """
-    k1 = np.empty(17)
-    k2 = np.empty(17)
-    k3 = np.empty(17)
-    k4 = np.empty(17)
-    xt = np.empty(17)
-    w = np.empty(3)
-    td = np.empty(3)
-    integrate_into(x, f_cmd, n_steps, dt, wind0, wind1, tau0, tau1, params, k1, k2, k3, k4, xt, w, td)
-
-
-@partial(_njit_numpy_div, inline="always")
-def integrate_into(
-    x: NDArray[np.float64],
-    f_cmd: NDArray[np.float64],
-    n_steps: int,
-    dt: float,
-    wind0: NDArray[np.float64],
-    wind1: NDArray[np.float64],
-    tau0: NDArray[np.float64],
-    tau1: NDArray[np.float64],
-    params: NDArray[np.float64],
-    k1: NDArray[np.float64],
-    k2: NDArray[np.float64],
-    k3: NDArray[np.float64],
-    k4: NDArray[np.float64],
-    xt: NDArray[np.float64],
-    w: NDArray[np.float64],
-    td: NDArray[np.float64],
-) -> None:
-    """:func:`integrate` with caller-owned scratch: ``k1..k4``, ``xt`` (17,), ``w``, ``td`` (3,).
-
-    For loops that integrate many periods: no allocation, and separate arrays
-    rather than views of one buffer. Inlined into compiled callers: a call
-    costs two atomic reference counts per array argument.
-    """
-    if params[P_TAUM] <= 0.0:
-        for i in range(4):
-            x[13 + i] = f_cmd[i]
-    span = n_steps * dt
-    for step in range(n_steps):
-        for stage in range(4):
-            if stage == 0:
-                frac = step * dt / span
-            elif stage == 3:
-                frac = (step + 1) * dt / span
-            else:
-                frac = (step + 0.5) * dt / span
-            for j in range(3):
-                w[j] = wind0[j] + frac * (wind1[j] - wind0[j])
-                td[j] = tau0[j] + frac * (tau1[j] - tau0[j])
-            if stage == 0:
-                derivative(x, f_cmd, w, td, params, k1)
-                for i in range(17):
-                    xt[i] = x[i] + 0.5 * dt * k1[i]
-            elif stage == 1:
-                derivative(xt, f_cmd, w, td, params, k2)
-                for i in range(17):
-                    xt[i] = x[i] + 0.5 * dt * k2[i]
-            elif stage == 2:
-                derivative(xt, f_cmd, w, td, params, k3)
-                for i in range(17):
-                    xt[i] = x[i] + dt * k3[i]
-            else:
-                derivative(xt, f_cmd, w, td, params, k4)
-        for i in range(17):
-            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        n = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-        for i in range(6, 10):
-            x[i] /= n
+    B = np.zeros(BLOCK_ROWS * LANES)
+    pack_lane(B, 0, x, f_cmd, wind0, wind1, tau0, tau1, params)
+    integrate_block(B, 1, n_steps, dt)
+    s = lane_state(B, 0)
+    for i in range(STATE_SIZE):
+        x[i] = s[i]
 
 
 def initial_state(

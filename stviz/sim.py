@@ -30,6 +30,10 @@ from stviz.reference import CubicReference
 TRACE_COLUMNS = kernel.KERNEL_COLUMNS
 MAX_TILT_DEG, MAX_RATE, MAX_ERROR = kernel.MAX_TILT_DEG, kernel.MAX_RATE, kernel.MAX_ERROR
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}
+_REF_COLS = [COL["x_ref"], COL["y_ref"], COL["z_ref"]]
+_ZERO_INDEX = np.zeros(1, dtype=np.int64)
+_NO_BANDS = np.zeros((1, 2))
+_NO_METRICS = np.empty((0, 2, kernel.N_METRICS))
 #: units for the CSV header comment and the docs
 TRACE_UNITS = {
     "t": "s", "x": "m", "y": "m", "z": "m", "x_ref": "m", "y_ref": "m", "z_ref": "m",
@@ -116,15 +120,31 @@ class Simulation:
         self.controller_name = controller
         #: the Python controller object (reference engine only)
         self.controller: Controller | None = None
-        self._G = kernel.pack_gains(self.gains)
-        self._R = kernel.pack_reference(self.reference)
-        self._cstate = np.zeros(kernel.CSTATE_SIZE)
-        self._row = np.empty(kernel.ROW_SIZE)
+        # the kernel's arrays for this one vehicle, shaped as stviz.kernel._fly takes them (kept, not rebuilt)
+        self._x2 = np.zeros((1, STATE_SIZE))
+        self._cs2 = np.zeros((1, kernel.CSTATE_SIZE))
+        self._cstate = self._cs2[0]
+        self._cid2 = np.zeros(1, dtype=np.int64)
+        self._G2 = kernel.pack_gains(self.gains)[None]
+        self._P2 = self._p[None]
+        self._R2 = kernel.pack_reference(self.reference)[None]
+        self._row3 = np.empty((1, 1, kernel.ROW_SIZE))
+        self._steps1, self._code1 = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+        self._dist_of: tuple[DisturbanceSeries, float] | None = None
+        self._wind3 = self._tau3 = np.zeros((1, 1, 3))
         self._make_controller()
         self.record = record
         self.trace = Trace(self.n_steps if record else 1)
-        self.x = np.zeros(STATE_SIZE)
         self.reset()
+
+    @property
+    def x(self) -> NDArray[np.float64]:
+        """The plant state (17,), updated in place by every step."""
+        return self._x2[0]
+
+    @x.setter
+    def x(self, value: NDArray[np.float64]) -> None:
+        self._x2[0] = value
 
     # --- live changes ---------------------------------------------------------
     def reset(self) -> None:
@@ -141,6 +161,7 @@ class Simulation:
 
     def _make_controller(self) -> None:
         self._cid = kernel.controller_id(self.controller_name)
+        self._cid2[0] = self._cid
         self._cstate[:] = 0.0
         if self.engine == "reference":
             self.controller = make_controller(self.controller_name, self.gains, self.params, self.period)
@@ -155,7 +176,7 @@ class Simulation:
     def set_gains(self, gains: Gains) -> None:
         """New gains for the running controller (its integral state is kept)."""
         self.gains = gains
-        self._G = kernel.pack_gains(gains)
+        self._G2[0] = kernel.pack_gains(gains)
         if self.controller is not None:
             self.controller.set_gains(gains)
 
@@ -178,17 +199,14 @@ class Simulation:
         """Advance one control period: sample, control, mix, integrate, check. Returns status."""
         if self.status != RUNNING:
             return self.status
-        wind0, tau0 = self.series.at(self.k)
-        wind1, tau1 = self.series.at(self.k + 1)
         if self.engine == "kernel":
-            code = kernel.control_step(
-                self.x, self._cstate, self._cid, self._G, self._p, self._R, self.k,
-                self.period, self.substeps, self.dt, wind0, wind1, tau0, tau1, self._row,
-            )  # fmt: skip
-            self.last_row = self._row.copy()
-            ref_pos = self.last_row[[COL["x_ref"], COL["y_ref"], COL["z_ref"]]]
+            code = self._kernel_step()
+            self.last_row = self._row3[0, 0].copy()
+            ref_pos = self.last_row[_REF_COLS]
             diverged = code != kernel.DIV_NONE
         else:
+            wind0, tau0 = self.series.at(self.k)
+            wind1, tau1 = self.series.at(self.k + 1)
             ref_pos, diverged = self._reference_step(wind0, wind1, tau0, tau1)
         if self.record:
             self.trace.append(self.last_row)
@@ -200,6 +218,22 @@ class Simulation:
         elif self.k >= self.n_steps:
             self.status = FINISHED
         return self.status
+
+    def _kernel_step(self) -> int:
+        """One period through the compiled loop (what ``kernel.control_step`` does, without rebuilding arrays)."""
+        series = self.series
+        if self._dist_of is None or self._dist_of[0] is not series or self._dist_of[1] != series.wind_speed:
+            # the series as m/s at the control instants (DisturbanceSeries.at), redone when L or the series changes
+            self._wind3 = np.require((series.wind_speed * series.wind_unit)[None], np.float64, ["C", "W"])
+            self._tau3 = np.require(series.tau[None], np.float64, ["C", "W"])
+            self._dist_of = (series, series.wind_speed)
+        kernel._fly(
+            self._x2, self._cs2, self._cid2, self._G2, self._P2, self._R2,
+            self._wind3, _ZERO_INDEX, self._tau3, _ZERO_INDEX, 0, self.k, 1,
+            self.period, self.substeps, self.dt, 0.0, _NO_BANDS, self._row3, _NO_METRICS,
+            self._steps1, self._code1,
+        )  # fmt: skip
+        return int(self._code1[0])
 
     def _reference_step(
         self,

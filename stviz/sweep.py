@@ -272,11 +272,9 @@ class _SeriesStore:
         self._cache: OrderedDict[tuple[str, int], NDArray[np.float64]] = OrderedDict()
 
     def _draw_wind(self, spec: WindSpec, seed: int) -> NDArray[np.float64]:
-        from stviz.disturbance import DisturbanceSeries, MatchedSpec
+        from stviz.disturbance import wind_draw
 
-        # exactly what stviz.kernel.batch_from_preset flies (wind does not depend on the matched spec)
-        sr = DisturbanceSeries.generate(spec, MatchedSpec(), self.duration, self.period, seed)
-        return np.ascontiguousarray(sr.wind_speed * sr.wind_unit)
+        return wind_draw(spec, self.duration, self.period, seed)  # what stviz.kernel.batch_from_preset flies
 
     def _draw_tau(self, spec: MatchedSpec) -> NDArray[np.float64]:
         from stviz.disturbance import matched_torque, sample_times

@@ -13,6 +13,7 @@ from stviz import sim as S
 from stviz.analysis import METRIC_NAMES
 from stviz.control import REGISTRY
 from stviz.control.gains import Gains
+from stviz.model import P_CQUAD, P_TAUM
 from stviz.presets import load_preset
 from stviz.results import compute_metrics
 from stviz.sim import DIVERGED, FINISHED, TRACE_COLUMNS, Simulation
@@ -255,3 +256,86 @@ def test_simulation_engines_are_bit_identical(preset_name):
         assert (a.divergence is None) == (b.divergence is None)
         if a.divergence is not None:
             assert a.divergence == b.divergence
+
+
+# --- blocks of LANES vehicles -----------------------------------------------------------
+def _solo(batch, i, metrics_from):
+    """Vehicle i of ``batch`` flown alone (a block of one lane: the compiler's scalar path)."""
+    pick = [i]
+    return K.run_batch(
+        batch.x0[pick], batch.gains[pick], batch.ctrl[pick], batch.params[pick], batch.ref[pick],
+        batch.wind, batch.wind_idx[pick], batch.tau, None, batch.period, batch.substeps, batch.dt,
+        batch.n_steps, metrics_from, batch.bands[pick],
+    )  # fmt: skip
+
+
+def test_lanes_of_a_block_fly_as_each_vehicle_does_alone(monkeypatch):
+    """19 vehicles = blocks of 8, 8 and 3: mixed controllers, gains, winds, vehicles, some diverging."""
+    assert K.LANES == 8
+    preset = load_preset("st-undertuned", ["sim.duration=10"])
+    variants = [None, ["super_twisting.x.L=1", "super_twisting.y.L=1"], "pd.x.kp=1.5"]
+    batch = K.batch_from_preset(preset, ["super-twisting", "pd", "smc-tanh"], variants, seeds=[1, 2])
+    keep = [*range(batch.size), 0]  # 19 vehicles
+    batch = dataclasses.replace(
+        batch,
+        x0=batch.x0[keep], gains=batch.gains[keep], ctrl=batch.ctrl[keep], params=batch.params[keep].copy(),
+        ref=batch.ref[keep], wind_idx=batch.wind_idx[keep], bands=batch.bands[keep],
+        vehicles=[batch.vehicles[i] for i in keep],
+    )  # fmt: skip
+    assert batch.size == 19
+    batch.params[::3, P_TAUM] = 0.03  # motor lag and quadratic drag on some lanes
+    batch.params[1::4, P_CQUAD] = 0.05
+    res = batch.run(metrics_from=2.0)
+    diverged = ~np.isnan(res.div_time)
+    assert 0 < diverged.sum() < batch.size  # lanes stop mid-block while the others fly on
+    for i in range(batch.size):
+        metrics, div_time, code, final = _solo(batch, i, 2.0)
+        np.testing.assert_array_equal(metrics[0], res.metrics[i])
+        np.testing.assert_array_equal(final[0], res.final_state[i])
+        np.testing.assert_array_equal(div_time[0], res.div_time[i])
+        assert code[0] == res.div_code[i]
+    # the same bits on one thread as on several
+    monkeypatch.setenv("STVIZ_THREADS", "1")
+    assert K.batch_threads() == 1
+    again = batch.run(metrics_from=2.0)
+    np.testing.assert_array_equal(again.metrics, res.metrics)
+    np.testing.assert_array_equal(again.final_state, res.final_state)
+
+
+def test_a_lagged_vehicle_in_a_batch_matches_the_reference_path():
+    """Motor lag and quadratic drag through the SIMD lanes against the Python controllers, to 1e-9."""
+    preset = load_preset("paper-outdoor", ["sim.duration=8", "vehicle.motor_time_constant=0.03",
+                                           "vehicle.drag_quadratic=0.05"])  # fmt: skip
+    batch = K.batch_from_preset(preset, "all", [None, None])  # 8 vehicles: one full block
+    res = batch.run(metrics_from=1.0)
+    for i, v in enumerate(batch.vehicles):
+        sim = Simulation(preset, v.controller, engine="reference")
+        assert sim.run() == FINISHED
+        ref = compute_metrics(sim, 1.0)
+        for a, axis in enumerate(("x", "y")):
+            for j, metric in enumerate(METRIC_NAMES):
+                assert close(getattr(ref[axis], metric), res.metrics[i, a, j]), (v.controller, axis, metric)
+        assert np.max(np.abs(res.final_state[i] - sim.x)) <= ABS_TOL
+
+
+def test_every_path_shares_one_compiled_loop():
+    """Read-only and broadcast inputs are copied, not compiled for: one machine-code specialisation."""
+    if not hasattr(K._fly, "signatures"):
+        pytest.skip("interpreted (STVIZ_JIT=0)")
+    preset = load_preset("paper-sim", ["sim.duration=0.5"])
+    Simulation(preset, "pd").run()
+    K.run_preset(preset, "smc-sign")
+    batch = K.batch_from_preset(preset, "all", seeds=[1, 2])
+    for arr in (batch.x0, batch.gains, batch.ctrl, batch.params, batch.ref, batch.wind, batch.tau):
+        arr.setflags(write=False)
+    batch.run()
+    g = K.pack_gains(preset.gains)
+    g.setflags(write=False)
+    x, row = preset.initial_state(), np.empty(K.ROW_SIZE)
+    z = np.zeros(3)
+    K.control_step(x, np.zeros(2), 1, g, preset.vehicle.as_array(), batch.ref[0], 0, 0.01, 10, 0.001,
+                   z, z, z, z, row)  # fmt: skip
+    assert len(K._fly.signatures) == 1, K._fly.signatures
+    with pytest.raises(ValueError, match="x must be a writable"):
+        K.control_step(x[::2], np.zeros(2), 1, g, preset.vehicle.as_array(), batch.ref[0], 0, 0.01, 10,
+                       0.001, z, z, z, z, row)  # fmt: skip
