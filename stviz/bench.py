@@ -7,12 +7,15 @@ machine code already loaded):
   numba cache (``NUMBA_CACHE_DIR`` set to a new directory): the first control
   step (``stviz.kernel.control_step``, what ``stviz run`` and the dashboard
   step), the first whole run (``simulate``) and the first batch (``run_batch``).
+  All three fly one compiled loop (``stviz.kernel._fly``): the first compiles it.
 - ``single_run_ms``: one 35 s ``paper-sim`` run through ``stviz.kernel.run_preset``,
   median of several per controller, the slowest controller's median;
   ``realtime_factor`` = 35 s / that.
 - ``batch_vehicle_seconds_per_s``: 1,000 vehicles x 35 s of ``paper-outdoor``
   (Dryden wind), each with its own L per axis and its own wind seed, in one
-  ``BatchSpec.run``: simulated vehicle-seconds per wall second.
+  ``BatchSpec.run``: simulated vehicle-seconds per wall second (median of 3).
+  ``batch_end_to_end_vehicle_seconds_per_s`` also counts building the batch
+  (``batch_from_preset``: drawing the 1,000 winds).
 - ``preview_ms``: the dashboard's preview after a gain change: the changed
   preset (``with_fields``), a 40 s ``paper-sim`` run through the kernel and the
   (n, 3) path the scene draws.
@@ -261,14 +264,18 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
         )
         for lx, ly in rng.uniform(2.0, 20.0, size=(n_vehicles, 2))
     ]
-    t0 = time.perf_counter()
-    spec = K.batch_from_preset(
-        pb, "super-twisting", variants, seeds=list(range(1, n_vehicles + 1)), grid=False
-    )
-    out["batch_setup_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = spec.run(metrics_from=0.0)
-    batch_s = time.perf_counter() - t0
+    setups, runs = [], []
+    for _ in range(sim_repeats):
+        t0 = time.perf_counter()
+        spec = K.batch_from_preset(
+            pb, "super-twisting", variants, seeds=list(range(1, n_vehicles + 1)), grid=False
+        )
+        setups.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        res = spec.run(metrics_from=0.0)
+        runs.append(time.perf_counter() - t0)
+    out["batch_setup_s"] = statistics.median(setups)
+    batch_s = statistics.median(runs)
     flown = float(np.sum(np.where(np.isnan(res.div_time), spec.n_steps * spec.period, res.div_time)))
     out["batch_s"] = batch_s
     out["batch_vehicles"] = n_vehicles
@@ -277,8 +284,8 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     out["batch_threads"] = K.batch_threads()
     notes["batch_vehicle_seconds_per_s"] = (
         f"{n_vehicles} vehicles x 35 s paper-outdoor (Dryden wind), super-twisting with L per axis "
-        f"uniform in [2, 20] and wind seeds 1..{n_vehicles}, one BatchSpec.run on "
-        f"{K.batch_threads()} threads; seconds actually flown / wall seconds"
+        f"uniform in [2, 20] and wind seeds 1..{n_vehicles}, BatchSpec.run on {K.batch_threads()} "
+        f"threads, median of {sim_repeats}; seconds actually flown / wall seconds"
     )
     out["batch_end_to_end_vehicle_seconds_per_s"] = flown / (batch_s + out["batch_setup_s"])
     notes["batch_end_to_end_vehicle_seconds_per_s"] = (

@@ -175,6 +175,31 @@ def wind_draw(spec: WindSpec, duration: float, period: float, seed: int) -> NDAr
     return np.ascontiguousarray(spec.speed * wind_shape(spec, times, np.random.default_rng(seed)))
 
 
+def wind_draws(
+    spec: WindSpec, duration: float, period: float, seeds: list[int], threads: int = 1
+) -> NDArray[np.float64]:
+    """:func:`wind_draw` for each seed, stacked (S, n, 3), drawn on ``threads`` threads.
+
+    Each draw is independent (its own generator), so the result does not depend
+    on the thread count.
+    """
+    times = sample_times(duration, period)
+    out = np.empty((len(seeds), times.size, 3))
+
+    def draw(i: int) -> None:
+        out[i] = spec.speed * wind_shape(spec, times, np.random.default_rng(seeds[i]))
+
+    if threads <= 1 or len(seeds) < 2 or spec.model != "dryden":
+        for i in range(len(seeds)):
+            draw(i)
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="stviz-wind") as pool:
+            list(pool.map(draw, range(len(seeds))))
+    return out
+
+
 def matched_torque(spec: MatchedSpec, times: NDArray[np.float64]) -> NDArray[np.float64]:
     """Matched torque disturbance (n, 3) N m on body roll, pitch, yaw."""
     out = np.zeros((times.size, 3))

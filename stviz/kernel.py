@@ -1,14 +1,14 @@
-"""One compiled control-period kernel for the live path and for batch sweeps.
+"""One compiled loop for the live path, single runs and batch sweeps.
 
-:func:`control_step` does exactly what :meth:`stviz.sim.Simulation.step` does
-for one control period (reference sample, heading-frame observation, altitude
-and yaw loops, the chosen horizontal law, mixing, RK4 over the period, the
-divergence check), on packed float vectors instead of dataclasses, so that a
-compiled loop can call it. It reuses the compiled laws of
-``stviz.control.laws`` and the plant of ``stviz.model``; the only arithmetic of
-its own is the glue the Python controllers do between those calls (heading
-rotation, ``1/kappa``), written in the same order so that both paths give the
-same floating-point result.
+The controller glue of :func:`_control_lane` does exactly what
+:meth:`stviz.sim.Simulation.step` does for one control period with the Python
+controllers (reference sample, heading-frame observation, altitude and yaw
+loops, the chosen horizontal law, mixing), on packed float vectors instead of
+dataclasses; then the plant of ``stviz.model`` integrates the period and the
+divergence check runs. It reuses the compiled laws of ``stviz.control.laws``;
+the only arithmetic of its own is the glue the Python controllers do between
+those calls (heading rotation, ``1/kappa``), written in the same order so that
+both paths give the same floating-point result.
 
 One compiled loop, :func:`_fly`, flies every vehicle of every path: the
 dashboard's and ``stviz run``'s one vehicle per control period
@@ -33,10 +33,9 @@ row ``C_*`` (= ``stviz.sim.TRACE_COLUMNS``), metrics ``M_*`` (=
 
 numba's cache keys a compiled function on its own source file only: the
 kernel's cached machine code embeds the laws, the reference and the plant it
-calls, and is not refreshed when ``stviz/model.py``, ``stviz/control/laws.py``
-or ``stviz/reference.py`` change. After editing those, delete
-``stviz/__pycache__/kernel.*`` (``tests/test_kernel.py`` would show the
-mismatch against the reference path).
+calls; :func:`_drop_stale_cache` clears it when the digest of
+``stviz/model.py``, ``stviz/control/laws.py``, ``stviz/reference.py`` and
+``stviz/analysis.py`` changes.
 """
 
 from __future__ import annotations
@@ -69,7 +68,7 @@ from stviz.control.laws import (
     super_twisting,
     yaw_torque,
 )
-from stviz.disturbance import DisturbanceSeries, matched_torque, sample_times, wind_draw
+from stviz.disturbance import DisturbanceSeries, matched_torque, sample_times, wind_draws
 from stviz.model import (
     B_F,
     B_P,
@@ -999,7 +998,8 @@ def batch_from_preset(
 
     s = preset.sim
     distinct = list(dict.fromkeys(seed_list))
-    wind = np.stack([wind_draw(preset.wind, s.duration, s.control_period, seed) for seed in distinct])
+    slot = {seed: i for i, seed in enumerate(distinct)}
+    wind = wind_draws(preset.wind, s.duration, s.control_period, distinct, batch_threads())
     tau = matched_torque(preset.matched, sample_times(s.duration, s.control_period))
     period = s.control_period
     substeps = max(1, int(round(period / s.dt)))  # as Simulation
@@ -1013,7 +1013,7 @@ def batch_from_preset(
         params=np.tile(preset.vehicle.as_array(), (n_veh, 1)),
         ref=np.tile(pack_reference(reference), (n_veh, 1)),
         wind=wind,
-        wind_idx=np.array([distinct.index(seed_list[c[2]]) for c in combos], dtype=np.int64),
+        wind_idx=np.array([slot[seed_list[c[2]]] for c in combos], dtype=np.int64),
         tau=tau,
         period=period,
         substeps=substeps,

@@ -6,8 +6,9 @@ publisher). Nothing else in stviz integrates the plant or calls a controller.
 
 Two engines run the same physics and laws (``stviz.model``,
 ``stviz.control.laws``): ``"kernel"`` (default) steps through the compiled
-``stviz.kernel.control_step``, the one the batch sweeps use too; ``"reference"``
-calls the readable Python controller classes. Tests hold them bit-identical.
+loop of ``stviz.kernel`` (what ``kernel.control_step`` does, with the arrays
+kept between steps), the one the batch sweeps fly too; ``"reference"`` calls
+the readable Python controller classes. Tests hold them bit-identical.
 """
 
 from __future__ import annotations

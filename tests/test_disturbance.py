@@ -58,3 +58,15 @@ def test_matched_torque_bounds():
     assert np.all(s.tau[:, 2] == 0.0)
     assert s.tau[0, 1] == pytest.approx(0.06)
     assert math.isclose(spec.rate_bound(), 0.01)
+
+
+def test_dryden_starts_in_its_stationary_distribution():
+    """No burn-in: across seeds the very first sample already has unit sigma and zero mean."""
+    spec = WindSpec(model="dryden", speed=1.0, turbulence=1.0, length_scale=200.0)
+    first = np.array(
+        [DisturbanceSeries.generate(spec, MatchedSpec(), 2.0, 0.01, seed=s).wind_unit[0] for s in range(1500)]
+    )
+    turb = first - np.array([1.0, 0.0, 0.0])  # minus the mean wind (along +x)
+    for axis in range(3):
+        assert turb[:, axis].std() == pytest.approx(1.0, rel=0.1), axis
+        assert abs(turb[:, axis].mean()) < 0.1
