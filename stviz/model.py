@@ -475,11 +475,6 @@ def pack_lane(
         B[(B_P + i) * L + lane] = params[i]
 
 
-def new_block(rows: int = BLOCK_ROWS) -> NDArray[np.float64]:
-    """A zeroed block of ``rows`` rows (BLOCK_ROWS, or more for a caller's own rows)."""
-    return np.zeros(rows * LANES)
-
-
 @_njit_numpy_div
 def derivative(
     x: NDArray[np.float64],
