@@ -12,6 +12,7 @@ import pytest
 from PIL import Image
 from playwright.sync_api import sync_playwright
 
+from stviz import sim as S
 from stviz.app.dashboard import Dashboard
 from stviz.app.loop import LoadPreset
 from stviz.presets import load_preset
@@ -87,11 +88,39 @@ def test_gain_slider_changes_the_simulation_gain(page, dash):
     wait_for(lambda: flight(dash).gains.super_twisting.x.k1 == 0.9, 120, "k1 back to 0.9")
 
 
+def test_controls_hold_still_while_the_status_line_updates(page, dash):
+    """The status text changes every frame; the buttons under it must not move (a moving button eats clicks)."""
+    reset = page.get_by_role("button", name="Reset", exact=True)
+    select(page, "Speed", "20x")  # t runs through more digits, and the lag grows, while we watch
+    wait_for(lambda: dash.loop.speed == 20.0, 60, "20x to reach the loop")
+    boxes = []
+    end = time.monotonic() + 4.0
+    while time.monotonic() < end:
+        box = reset.bounding_box()
+        assert box is not None
+        boxes.append((round(box["x"], 1), round(box["y"], 1)))
+        time.sleep(0.05)
+    select(page, "Speed", "1x")
+    wait_for(lambda: dash.loop.speed == 1.0, 60, "1x to reach the loop")
+    assert len(boxes) > 20
+    assert len(set(boxes)) == 1, sorted(set(boxes))
+
+
 def test_reset_returns_to_the_initial_state(page, dash):
     wait_for(lambda: flight(dash).t > 1.5, 120, "the run to get going")
+    epoch = dash.loop.epoch
     page.get_by_role("button", name="Reset", exact=True).click()
-    wait_for(lambda: flight(dash).t < 1.0, 120, "reset to take the sim back to t = 0")
-    assert flight(dash).k < 100
+    wait_for(lambda: dash.loop.epoch > epoch, 120, "the reset to reach the loop")
+    wait_for(lambda: flight(dash).trace.n > 0, 60, "the run to restart")
+    with dash.loop._lock:  # the trace restarted at t = 0 from the preset's initial state
+        sim = flight(dash)
+        first = sim.trace.data[0].copy()
+        assert sim.trace.n == sim.k
+    assert first[S.COL["t"]] == 0.0
+    np.testing.assert_array_equal(
+        first[[S.COL["x"], S.COL["y"], S.COL["z"]]], dash.loop.preset.initial.position
+    )
+    assert dash.loop.playing
 
 
 def test_two_viewers_see_the_same_run(page, dash, browser):

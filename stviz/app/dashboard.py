@@ -145,6 +145,11 @@ def check_port_free(host: str, port: int) -> None:
             ) from None
 
 
+def _pad(text: str, width: int) -> str:
+    """The figure spaces (each the width of a digit) that right-align ``text`` in ``width`` characters."""
+    return "\u2007" * max(0, width - len(text))
+
+
 class Dashboard:
     """The viser server, its GUI and scene, a render thread, and the ``SimLoop`` it drives."""
 
@@ -620,9 +625,15 @@ class Dashboard:
         state = "playing" if snap.playing else "paused"
         t = first.t if first else 0.0
         flown = ", ".join(f.name for f in snap.flights)
-        self.status_md.content = (
-            f"t = **{t:.2f} s** of {snap.preset.sim.duration:g} s · {state} · speed {snap.speed:g}× · "
-            f"lag {snap.lag_s * 1e3:.0f} ms · preset `{snap.preset.name}` · flying {flown}"
+        # Short lines of constant width (numbers padded with figure spaces): this text changes
+        # every frame, and a line that re-wraps would shift every control below it under the cursor.
+        self.status_md.content = "  \n".join(
+            (
+                f"t = {_pad(f'{t:.2f}', 6)}**{t:.2f} s** of {snap.preset.sim.duration:g} s · {state} · "
+                f"speed {snap.speed:g}×",
+                f"lag {_pad(f'{snap.lag_s * 1e3:.0f}', 3)}{snap.lag_s * 1e3:.0f} ms · preset `{snap.preset.name}`",
+                f"flying {flown}",
+            )
         )
         a = analyse(snap.preset)
         lines = ["| axis | surface p³+k3p²+k2p+k1 | super-twisting condition |", "|---|---|---|"]
