@@ -171,8 +171,7 @@ def wind_draw(spec: WindSpec, duration: float, period: float, seed: int) -> NDAr
 
     What a batch needs of a seed, without the matched torque (which no seed changes).
     """
-    times = sample_times(duration, period)
-    return np.ascontiguousarray(spec.speed * wind_shape(spec, times, np.random.default_rng(seed)))
+    return wind_draws(spec, duration, period, [seed])[0]
 
 
 def wind_draws(

@@ -203,16 +203,16 @@ class Simulation:
         if self.engine == "kernel":
             code = self._kernel_step()
             self.last_row = self._row3[0, 0].copy()
-            ref_pos = self.last_row[_REF_COLS]
-            diverged = code != kernel.DIV_NONE
+            ref_pos = self.last_row[_REF_COLS] if code != kernel.DIV_NONE else None
         else:
             wind0, tau0 = self.series.at(self.k)
             wind1, tau1 = self.series.at(self.k + 1)
-            ref_pos, diverged = self._reference_step(wind0, wind1, tau0, tau1)
+            ref_pos = self._reference_step(wind0, wind1, tau0, tau1)
         if self.record:
             self.trace.append(self.last_row)
         self.k += 1
-        reason = self._check(ref_pos) if diverged or self.engine == "reference" else None
+        # the reference engine checks every step; the kernel has checked and words only a divergence
+        reason = self._check(ref_pos) if ref_pos is not None else None
         if reason is not None:
             self.status = DIVERGED
             self.divergence = Divergence(self.t, reason)
@@ -242,8 +242,8 @@ class Simulation:
         wind1: NDArray[np.float64],
         tau0: NDArray[np.float64],
         tau1: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], bool]:
-        """One period through the Python controller classes (the readable reference)."""
+    ) -> NDArray[np.float64]:
+        """One period through the Python controller classes (the readable reference); the reference position."""
         assert self.controller is not None
         t = self.t
         ref = self.reference.sample(t)
@@ -251,7 +251,7 @@ class Simulation:
         f_cmd = mix(cmd.thrust, cmd.torque[0], cmd.torque[1], cmd.torque[2], self._p)
         self.last_row = self._row_of(t, ref.pos, cmd.thrust, cmd.torque, cmd.s, f_cmd, wind0, tau0)
         integrate(self.x, f_cmd, self.substeps, self.dt, wind0, wind1, tau0, tau1, self._p)
-        return ref.pos, False
+        return ref.pos
 
     def run(self) -> str:
         """Step until finished or diverged; returns the final status."""

@@ -21,6 +21,19 @@ CHROMIUM_ARGS = [
 SCREENSHOTS = Path(__file__).resolve().parent.parent / "web_assets" / "screenshots"
 
 
+def launch(playwright):  # type: ignore[no-untyped-def]
+    """Debian's Chromium, headless, with the flags this machine needs (software WebGL)."""
+    return playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+
+
+def open_page(browser, url: str, width: int = 1500, height: int = 950, timeout_ms: int = 90_000):  # type: ignore[no-untyped-def]
+    """A new page at ``url``; generous default timeouts (software WebGL on 2 cores), conditions not sleeps."""
+    page = browser.new_page(viewport={"width": width, "height": height})
+    page.set_default_timeout(timeout_ms)
+    page.goto(url)
+    return page
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -16,7 +16,7 @@ from playwright.sync_api import sync_playwright
 from stviz.app.dashboard import Dashboard
 from stviz.app.loop import SetCompare, SetLoop
 from stviz.presets import load_preset
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, free_port, wait_for
+from tests.browser import free_port, launch, open_page, wait_for
 
 WALL_S = 20.0
 
@@ -29,9 +29,8 @@ def test_dashboard_keeps_real_time_in_compare_mode_with_a_browser(capsys):
     dash.start()
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
-            page = browser.new_page(viewport={"width": 1400, "height": 900})
-            page.goto(dash.url)
+            browser = launch(p)
+            page = open_page(browser, dash.url, 1400, 900)
             page.get_by_text("Controller", exact=True).wait_for(timeout=60_000)
             wait_for(lambda: len(dash.loop.flights) == 2, 30, "compare mode")
             dash.loop.lag_history.clear()

@@ -16,7 +16,7 @@ from stviz import sim as S
 from stviz.app.dashboard import Dashboard
 from stviz.app.loop import LoadPreset
 from stviz.presets import load_preset
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS, free_port, select, set_slider, wait_for
+from tests.browser import SCREENSHOTS, free_port, launch, select, set_slider, wait_for
 from tests.conftest import run_cli
 
 
@@ -32,7 +32,7 @@ def dash():
 @pytest.fixture(scope="module")
 def browser():
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+        b = launch(p)
         yield b
         b.close()
 

@@ -70,3 +70,17 @@ def test_dryden_starts_in_its_stationary_distribution():
     for axis in range(3):
         assert turb[:, axis].std() == pytest.approx(1.0, rel=0.1), axis
         assert abs(turb[:, axis].mean()) < 0.1
+
+
+def test_a_batch_of_wind_draws_is_each_seed_drawn_alone_on_any_thread_count():
+    from stviz.disturbance import wind_draws
+
+    spec = WindSpec(model="dryden", speed=3.0)
+    seeds = [4, 1, 9, 4, 2]
+    one = wind_draws(spec, 6.0, 0.01, seeds, threads=1)
+    two = wind_draws(spec, 6.0, 0.01, seeds, threads=2)
+    assert np.array_equal(one, two)
+    for i, seed in enumerate(seeds):
+        s = DisturbanceSeries.generate(spec, MatchedSpec(), 6.0, 0.01, seed=seed)
+        assert np.array_equal(one[i], s.wind_speed * s.wind_unit)
+    assert not np.array_equal(one[0], one[1])

@@ -22,23 +22,13 @@ import pytest
 from stviz.errors import UserError
 from stviz.mavlink.logs import FlightLog, LogError, load_log, monotone_time, summarize
 from stviz.model import rotation_matrix
+from tests.rotations import TB, T, r_zyx
 
 os.environ.setdefault("MAVLINK20", "1")  # already set by stviz.mavlink.logs; pymavlink is imported lazily
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 TLOG = DATA / "vtol-sitl.tlog"
 ULG = DATA / "px4-sitl-takeoff.ulg"
-
-T = np.array([[0, 1, 0], [1, 0, 0], [0, 0, -1]], dtype=float)
-TB = np.diag([1.0, -1.0, -1.0])
-
-
-def r_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    cr, sr, cp, sp, cy, sy = (f(a) for a in (roll, pitch, yaw) for f in (math.cos, math.sin))
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
 
 
 def assert_one_line_naming(err: pytest.ExceptionInfo[LogError], path: Path) -> None:

@@ -9,32 +9,10 @@ import pytest
 
 from stviz.mavlink import frames as fr
 from stviz.model import quat_from_euler, rotation_matrix
+from tests.rotations import TB, T, r_zyx
 
 DEG = math.pi / 180.0
 
-
-def rx(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def ry(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def rz(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
-def r_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Body->world matrix of ZYX Euler angles, built here from elementary rotations."""
-    return rz(yaw) @ ry(pitch) @ rx(roll)
-
-
-T = np.array([[0, 1, 0], [1, 0, 0], [0, 0, -1]], dtype=float)
-TB = np.diag([1.0, -1.0, -1.0])
 
 X_FLU, LEFT_FLU, UP_FLU = np.eye(3)
 

@@ -37,6 +37,7 @@ from stviz.mavlink.link import (
 from stviz.mavlink.logs import load_log
 from stviz.mavlink.publisher import SimPublisher, publish_run
 from tests.mavlink_vehicle import trajectory
+from tests.rotations import TB, T, r_quat, r_zyx
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
@@ -116,29 +117,6 @@ def open_link(links: list[MavlinkLink], port: int, **kw: object) -> MavlinkLink:
     link = MavlinkLink(f"udpin:127.0.0.1:{port}", **kw)  # type: ignore[arg-type]
     links.append(link)
     return link.start()
-
-
-def r_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    cr, sr, cp, sp, cy, sy = (f(a) for a in (roll, pitch, yaw) for f in (math.cos, math.sin))
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
-def r_quat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-T = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # v_enu = T v_ned
-TB = np.diag([1.0, -1.0, -1.0])  # v_frd = TB v_flu
 
 
 def expected_enu(tb: float, north_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

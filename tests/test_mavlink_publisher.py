@@ -33,6 +33,7 @@ from stviz.mavlink.tracking import (
 )
 from stviz.presets import load_preset
 from stviz.sim import RUNNING, Simulation
+from tests.rotations import TB, T, r_quat
 from tests.test_mavlink_link import free_udp_port, wait_until
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -40,19 +41,6 @@ from pymavlink import mavutil
 
 HOME = (46.5197, 6.5660, 372.0)  # lat, lon, alt AMSL: not the publisher's default, to see it used
 R_EARTH = 6378137.0
-T = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # v_enu = T v_ned
-TB = np.diag([1.0, -1.0, -1.0])  # v_frd = TB v_flu
-
-
-def r_quat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def ned_euler_deg(x: np.ndarray) -> np.ndarray:

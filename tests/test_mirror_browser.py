@@ -13,7 +13,7 @@ from playwright.sync_api import sync_playwright
 from stviz.app.dashboard import Dashboard
 from stviz.mavlink.link import MavlinkLink
 from stviz.presets import load_preset
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS, free_port, wait_for
+from tests.browser import SCREENSHOTS, free_port, launch, open_page, wait_for
 from tests.test_mavlink_link import VEHICLE, free_udp_port
 
 
@@ -34,10 +34,8 @@ def test_dashboard_mirrors_a_vehicle_scores_it_and_says_when_the_link_is_lost(tm
     proc = start_vehicle(port)
     try:
         with sync_playwright() as p:
-            b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
-            page = b.new_page(viewport={"width": 1500, "height": 950})
-            page.set_default_timeout(90_000)
-            page.goto(dash.url)
+            b = launch(p)
+            page = open_page(b, dash.url)
             page.get_by_text("Vehicle (MAVLink)").first.wait_for()
             panel = dash.vehicle_panel
             wait_for(lambda: link.state().link_state == "ok", 60, "the vehicle's heartbeat")

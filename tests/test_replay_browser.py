@@ -8,7 +8,7 @@ from playwright.sync_api import sync_playwright
 
 from stviz.app.replay import ReplayDashboard, pose_at
 from stviz.mavlink.logs import load_log
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS, free_port, set_slider, wait_for
+from tests.browser import SCREENSHOTS, free_port, launch, open_page, set_slider, wait_for
 from tests.conftest import SHARED
 
 
@@ -35,10 +35,8 @@ def test_pose_interpolation_hits_the_samples():
 
 def test_replay_plays_and_seeks_in_the_browser(app):
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
-        page = b.new_page(viewport={"width": 1400, "height": 900})
-        page.set_default_timeout(90_000)
-        page.goto(app.url)
+        b = launch(p)
+        page = open_page(b, app.url, 1400, 900)
         page.get_by_text("Time (s)", exact=True).wait_for()
         wait_for(lambda: app.t > 1.0, 60, "playback to advance")
         page.get_by_role("button", name="Pause", exact=True).click()

@@ -8,7 +8,7 @@ from playwright.sync_api import sync_playwright
 
 from stviz.app.dashboard import Dashboard
 from stviz.presets import load_preset
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS, free_port, wait_for
+from tests.browser import SCREENSHOTS, free_port, launch, open_page, wait_for
 
 
 @pytest.mark.timeout(300)
@@ -17,10 +17,8 @@ def test_sweep_panel_runs_shows_the_heat_map_and_a_click_loads_the_cell():
     dash.start()
     try:
         with sync_playwright() as p:
-            b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
-            page = b.new_page(viewport={"width": 1500, "height": 950})
-            page.set_default_timeout(120_000)
-            page.goto(dash.url)
+            b = launch(p)
+            page = open_page(b, dash.url, timeout_ms=120_000)
             page.get_by_text("Sweep", exact=True).first.click()  # the folder starts collapsed
             page.get_by_role("button", name="Run sweep").click()
             wait_for(lambda: dash.sweep_panel.result is not None, 180, "the sweep to finish")
