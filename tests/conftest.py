@@ -10,7 +10,10 @@ import pytest
 from stviz.presets import Preset, load_preset
 
 ROOT = Path(__file__).resolve().parent.parent
-SHARED = ROOT.parent / "shared"
+#: the sample flight logs (see tests/data/SOURCES.md); inside the repository, so a clone is self-contained
+DATA = ROOT / "tests" / "data"
+#: older name, for tests that still write ``SHARED / "data" / ...``: the same folder, inside the repository
+SHARED = DATA.parent
 
 
 @pytest.fixture(scope="session")

@@ -1,8 +1,9 @@
 """Flight-log reading against real logs, with expected values computed here from the raw messages.
 
-The two sample logs (see shared/data/SOURCES.md) were not written by this project. Every expected
-number below is computed in this file straight from pymavlink / pyulog, independently of
-``stviz.mavlink.logs``; the small synthetic logs exercise the paths the samples do not reach.
+The two sample logs in tests/data (see tests/data/SOURCES.md) were not written by this project.
+Every expected number below is computed in this file straight from pymavlink / pyulog,
+independently of ``stviz.mavlink.logs``; the small synthetic logs exercise the paths the samples
+do not reach.
 """
 
 from __future__ import annotations
@@ -22,11 +23,11 @@ import pytest
 from stviz.errors import UserError
 from stviz.mavlink.logs import FlightLog, LogError, load_log, monotone_time, summarize
 from stviz.model import rotation_matrix
+from tests.conftest import DATA
 from tests.rotations import TB, T, r_zyx
 
 os.environ.setdefault("MAVLINK20", "1")  # already set by stviz.mavlink.logs; pymavlink is imported lazily
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 TLOG = DATA / "vtol-sitl.tlog"
 ULG = DATA / "px4-sitl-takeoff.ulg"
 
