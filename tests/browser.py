@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-CHROMIUM = "/usr/bin/chromium"
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"  # Debian's; STVIZ_CHROMIUM=/path/to/chrome points the tests elsewhere
 CHROMIUM_ARGS = [
     "--no-sandbox",
     "--disable-gpu",
@@ -21,9 +24,30 @@ CHROMIUM_ARGS = [
 SCREENSHOTS = Path(__file__).resolve().parent.parent / "web_assets" / "screenshots"
 
 
+def chromium_path() -> str:
+    """The browser to drive: ``$STVIZ_CHROMIUM`` if set, else Debian's ``/usr/bin/chromium``.
+
+    A missing one fails the test with one line saying what to install: a browser test that
+    cannot run is a failure, never a skip.
+    """
+    __tracebackhide__ = True  # the report shows the test's line and this message, not this helper
+    path = os.environ.get("STVIZ_CHROMIUM") or CHROMIUM
+    if os.path.isfile(path) and os.access(path, os.X_OK):
+        return path
+    if path == CHROMIUM:
+        hint = "install Debian's chromium (apt-get install chromium) or set STVIZ_CHROMIUM=/path/to/chrome"
+    else:
+        hint = (
+            "point STVIZ_CHROMIUM at a Chromium or Chrome executable, "
+            "or unset it and install Debian's chromium (apt-get install chromium)"
+        )
+    pytest.fail(f"no Chromium at {path}: {hint}")
+
+
 def launch(playwright):  # type: ignore[no-untyped-def]
-    """Debian's Chromium, headless, with the flags this machine needs (software WebGL)."""
-    return playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+    """Chromium (see ``chromium_path``), headless, with the flags this machine needs (software WebGL)."""
+    __tracebackhide__ = True
+    return playwright.chromium.launch(executable_path=chromium_path(), args=CHROMIUM_ARGS, headless=True)
 
 
 def open_page(browser, url: str, width: int = 1500, height: int = 950, timeout_ms: int = 90_000):  # type: ignore[no-untyped-def]
