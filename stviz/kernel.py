@@ -55,6 +55,7 @@ from numpy.typing import NDArray
 from stviz._jit import JIT_ACTIVE
 from stviz.analysis import METRIC_NAMES, settle_band
 from stviz.control import REGISTRY
+from stviz.control.base import STATE_SLOTS
 from stviz.control.gains import Gains
 from stviz.control.laws import (
     SIGMA_X,
@@ -64,8 +65,10 @@ from stviz.control.laws import (
     equivalent_term,
     first_order_smc,
     pd_axis,
+    pid_axis,
     sliding_variable,
     super_twisting,
+    torque_limit,
     yaw_torque,
 )
 from stviz.disturbance import DisturbanceSeries, matched_torque, sample_times, wind_draws
@@ -148,8 +151,8 @@ else:  # pragma: no cover - exercised with STVIZ_JIT=0
 
 # --- controller ids -------------------------------------------------------------
 #: controller names in id order (= ``list(stviz.control.REGISTRY)``)
-CONTROLLERS = ("pd", "super-twisting", "smc-sign", "smc-tanh")
-CTRL_PD, CTRL_ST, CTRL_SMC_SIGN, CTRL_SMC_TANH = range(4)
+CONTROLLERS = ("pd", "super-twisting", "smc-sign", "smc-tanh", "pid")
+CTRL_PD, CTRL_ST, CTRL_SMC_SIGN, CTRL_SMC_TANH, CTRL_PID = range(5)
 if tuple(REGISTRY) != CONTROLLERS:  # the compiled branches below are written for this order
     raise ImportError(f"stviz.kernel expects controllers {CONTROLLERS}, the registry has {tuple(REGISTRY)}")
 
@@ -172,7 +175,10 @@ G_SMCX_GAIN, G_SMCX_EPS, G_SMCY_GAIN, G_SMCY_EPS = range(10, 14)
 G_PDX_KP, G_PDX_KD, G_PDY_KP, G_PDY_KD, G_PDA_KP, G_PDA_KD, G_PDA_MAX_TILT = range(14, 21)
 # altitude (eq 12) and yaw (eq 14)
 G_ALT_KP, G_ALT_KD, G_YAW_A1, G_YAW_A2 = range(21, 25)
-GAINS_SIZE = 25
+# cascade PID: outer per axis (kp, ki, kd), inner attitude loop (kp, ki, kd), max tilt in rad
+G_PIDX_KP, G_PIDX_KI, G_PIDX_KD, G_PIDY_KP, G_PIDY_KI, G_PIDY_KD = range(25, 31)
+G_PIDA_KP, G_PIDA_KI, G_PIDA_KD, G_PIDA_MAX_TILT = range(31, 35)
+GAINS_SIZE = 35
 
 
 def pack_gains(gains: Gains) -> NDArray[np.float64]:
@@ -189,6 +195,11 @@ def pack_gains(gains: Gains) -> NDArray[np.float64]:
     g[G_PDA_MAX_TILT] = math.radians(pd.attitude.max_tilt_deg)  # as stviz.control.pd does
     g[G_ALT_KP], g[G_ALT_KD] = gains.altitude.kp, gains.altitude.kd
     g[G_YAW_A1], g[G_YAW_A2] = gains.yaw.a1, gains.yaw.a2
+    pid = gains.pid
+    g[G_PIDX_KP], g[G_PIDX_KI], g[G_PIDX_KD] = pid.x.kp, pid.x.ki, pid.x.kd
+    g[G_PIDY_KP], g[G_PIDY_KI], g[G_PIDY_KD] = pid.y.kp, pid.y.ki, pid.y.kd
+    g[G_PIDA_KP], g[G_PIDA_KI], g[G_PIDA_KD] = pid.attitude.kp, pid.attitude.ki, pid.attitude.kd
+    g[G_PIDA_MAX_TILT] = math.radians(pid.attitude.max_tilt_deg)  # as stviz.control.pid does
     return g
 
 
@@ -228,8 +239,9 @@ C_ROLL, C_PITCH, C_YAW, C_P, C_Q, C_R, C_THRUST, C_TAUX, C_TAUY, C_TAUZ = range(
 C_SX, C_SY, C_F1, C_WINDX, C_DISTX = 20, 21, 22, 26, 29
 ROW_SIZE = 31
 
-#: controller state: the super-twisting integral w per axis (x, y)
-CSTATE_SIZE = 2
+#: controller state, by controller (``Controller.state_vector``): super-twisting's integral w per
+#: axis (x, y) in slots 0, 1; the PID's position integrals (x, y) in 0, 1, attitude integrals in 2, 3
+CSTATE_SIZE = STATE_SLOTS
 
 # --- divergence (stviz.sim uses these thresholds; Simulation._check words them) ---
 MAX_TILT_DEG = 85.0
@@ -359,6 +371,26 @@ def _control_lane(
         tau_yaxis = pd_axis(
             SIGMA_Y, g, ixx, ey1, ey2, ra1, roll, droll,
             _b(B, KB_G + G_PDY_KP, ln), _b(B, KB_G + G_PDY_KD, ln), akp, akd, tilt,
+        )  # fmt: skip
+    elif ctrl_id == CTRL_PID:
+        akp, aki, akd, tilt = (
+            _b(B, KB_G + G_PIDA_KP, ln),
+            _b(B, KB_G + G_PIDA_KI, ln),
+            _b(B, KB_G + G_PIDA_KD, ln),
+            _b(B, KB_G + G_PIDA_MAX_TILT, ln),
+        )
+        tau_max = torque_limit(thrust, _b(B, B_P + P_ARM, ln), _b(B, B_P + P_FMAX, ln))
+        cs0, cs1 = (KB_CS + 0) * LANES + ln, (KB_CS + 1) * LANES + ln
+        cs2, cs3 = (KB_CS + 2) * LANES + ln, (KB_CS + 3) * LANES + ln
+        tau_xaxis, B[cs0], B[cs2] = pid_axis(
+            SIGMA_X, g, iyy, ex1, ex2, ra0, pitch, dpitch,
+            _b(B, KB_G + G_PIDX_KP, ln), _b(B, KB_G + G_PIDX_KI, ln), _b(B, KB_G + G_PIDX_KD, ln),
+            akp, aki, akd, tilt, tau_max, B[cs0], B[cs2], period,
+        )  # fmt: skip
+        tau_yaxis, B[cs1], B[cs3] = pid_axis(
+            SIGMA_Y, g, ixx, ey1, ey2, ra1, roll, droll,
+            _b(B, KB_G + G_PIDY_KP, ln), _b(B, KB_G + G_PIDY_KI, ln), _b(B, KB_G + G_PIDY_KD, ln),
+            akp, aki, akd, tilt, tau_max, B[cs1], B[cs3], period,
         )  # fmt: skip
     else:
         kappa_x = SIGMA_X * g / iyy
@@ -928,7 +960,7 @@ class BatchResult:
         }
 
 
-_GAIN_TABLES = ("super_twisting", "smc", "pd", "altitude", "yaw")
+_GAIN_TABLES = ("super_twisting", "smc", "pd", "altitude", "yaw", "pid")
 
 
 def _gains_with(preset: Any, overrides: Sequence[str]) -> Gains:

@@ -28,6 +28,7 @@ from stviz.control.gains import (
     AltitudeGains,
     Gains,
     PDGains,
+    PIDGains,
     SuperTwisting,
     YawGains,
     levant_gains,
@@ -101,7 +102,7 @@ class Preset:
         "super-twisting",
         "",
         "controller flown by default",
-        choices=("pd", "super-twisting", "smc-sign", "smc-tanh"),
+        choices=("pd", "super-twisting", "smc-sign", "smc-tanh", "pid"),
     )
     sim: SimSettings = field(default_factory=SimSettings)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
@@ -112,12 +113,13 @@ class Preset:
     pd: PDGains = field(default_factory=PDGains)
     altitude: AltitudeGains = field(default_factory=AltitudeGains)
     yaw: YawGains = field(default_factory=YawGains)
+    pid: PIDGains = field(default_factory=PIDGains)
     wind: WindSpec = field(default_factory=WindSpec)
     matched: MatchedSpec = field(default_factory=MatchedSpec)
 
     @property
     def gains(self) -> Gains:
-        return Gains(self.super_twisting, self.smc, self.pd, self.altitude, self.yaw)
+        return Gains(self.super_twisting, self.smc, self.pd, self.altitude, self.yaw, self.pid)
 
     def with_gains(self, gains: Gains) -> Preset:
         return dataclasses.replace(
@@ -127,6 +129,7 @@ class Preset:
             pd=gains.pd,
             altitude=gains.altitude,
             yaw=gains.yaw,
+            pid=gains.pid,
         )
 
     def build_reference(self) -> CubicReference:

@@ -78,7 +78,7 @@ DASK_CONNECT_TIMEOUT = 10.0
 #: short grid keys: super_twisting.<axis>.<key> on the axes of ``--axis``
 SHORT_KEYS = ("k1", "k2", "k3", "g1", "g2", "L")
 AXES = {"x": ("x",), "y": ("y",), "both": ("x", "y")}
-GAIN_TABLES = ("super_twisting", "smc", "pd", "altitude", "yaw")
+GAIN_TABLES = ("super_twisting", "smc", "pd", "altitude", "yaw", "pid")
 #: tables whose numbers may vary over a grid (sim.* is shared by a batch; initial.* are vectors)
 SWEEPABLE_TABLES = (*GAIN_TABLES, "vehicle", "reference", "wind", "matched")
 METRIC_UNITS = {
@@ -137,9 +137,19 @@ def _gain_slots() -> dict[str, tuple[tuple[int, Callable[[float], float]], ...]]
         "altitude.kd": K.G_ALT_KD,
         "yaw.a1": K.G_YAW_A1,
         "yaw.a2": K.G_YAW_A2,
+        "pid.x.kp": K.G_PIDX_KP,
+        "pid.x.ki": K.G_PIDX_KI,
+        "pid.x.kd": K.G_PIDX_KD,
+        "pid.y.kp": K.G_PIDY_KP,
+        "pid.y.ki": K.G_PIDY_KI,
+        "pid.y.kd": K.G_PIDY_KD,
+        "pid.attitude.kp": K.G_PIDA_KP,
+        "pid.attitude.ki": K.G_PIDA_KI,
+        "pid.attitude.kd": K.G_PIDA_KD,
     }
     slots |= {key: ((slot, same),) for key, slot in simple.items()}
     slots["pd.attitude.max_tilt_deg"] = ((K.G_PDA_MAX_TILT, lambda v: math.radians(float(v))),)
+    slots["pid.attitude.max_tilt_deg"] = ((K.G_PIDA_MAX_TILT, lambda v: math.radians(float(v))),)
     return slots
 
 

@@ -59,7 +59,7 @@ def test_layouts_match_the_reference_path():
     assert {name: S.COL[name] for name in consts} == consts
     assert (K.MAX_TILT_DEG, K.MAX_RATE, K.MAX_ERROR) == (S.MAX_TILT_DEG, S.MAX_RATE, S.MAX_ERROR)
     assert list(K.CONTROLLERS) == CONTROLLERS
-    assert [K.controller_id(n) for n in CONTROLLERS] == [0, 1, 2, 3]
+    assert [K.controller_id(n) for n in CONTROLLERS] == [0, 1, 2, 3, 4]
     assert tuple(METRIC_NAMES)[K.M_SETTLING] == "settling_time"
     assert tuple(METRIC_NAMES)[K.M_CHATTERING] == "chattering"
     with pytest.raises(ValueError, match="unknown controller"):
@@ -117,11 +117,11 @@ def test_public_control_step_steps_like_simulation(name):
         assert code == K.DIV_NONE
         assert np.max(np.abs(row - sim.last_row)) <= ABS_TOL
         assert np.max(np.abs(x - sim.x)) <= ABS_TOL
-    if name == "super-twisting":
-        assert np.max(np.abs(cstate - sim.controller.integral)) <= ABS_TOL
+    assert np.max(np.abs(cstate - sim.controller.state_vector())) <= ABS_TOL
+    if name in ("super-twisting", "pid"):
         assert np.any(cstate != 0.0)
     else:
-        assert np.all(cstate == 0.0)  # no state outside super-twisting
+        assert np.all(cstate == 0.0)  # no state outside super-twisting and the PID
 
 
 def test_divergence_at_the_same_time_in_both_paths():
@@ -186,11 +186,11 @@ def test_batch_metrics_equal_compute_metrics(presets, reference_runs, pname, sta
 
 def test_a_vehicle_in_a_batch_flies_as_it_does_alone():
     preset = load_preset("paper-outdoor", ["sim.duration=12"])
-    variants = [None, "super_twisting.x.L=4", ["super_twisting.y.g2=2.0", "smc.x.gain=40"], "pd.x.kp=1.5"]
+    variants = [None, "super_twisting.x.L=4", ["super_twisting.y.g2=2.0", "smc.x.gain=40"], "pid.x.ki=1.5"]
     batch = K.batch_from_preset(preset, "all", variants, seeds=[3, 11])
-    assert batch.size == 4 * 4 * 2
+    assert batch.size == len(CONTROLLERS) * 4 * 2
     res = batch.run(metrics_from=5.0)
-    for i in (0, 5, 13, 22, 31):
+    for i in (0, 5, 13, 22, 31, 39):
         v = batch.vehicles[i]
         alone = K.batch_from_preset(preset, [v.controller], [list(v.overrides) or None], seeds=[v.seed])
         one = alone.run(metrics_from=5.0)

@@ -73,6 +73,10 @@ def observe(x: NDArray[np.float64], ref: RefSample, g: float) -> Observation:
     return Observation((roll, pitch, yaw), (droll, dpitch, dyaw), errors, angle, angle_rate, ra)
 
 
+#: length of a controller's state vector, the layout the compiled kernel keeps per vehicle
+STATE_SLOTS = 4
+
+
 class Controller(ABC):
     """Base of all controllers: altitude and yaw loops, surface diagnostics.
 
@@ -97,16 +101,20 @@ class Controller(ABC):
     def reset(self) -> None:
         """Clear controller state (integrals). Called on reset and on a controller switch."""
 
+    def state_vector(self) -> list[float]:
+        """The controller's state (integrals) in the kernel's layout, STATE_SLOTS long (zeros if none)."""
+        return [0.0] * STATE_SLOTS
+
     @abstractmethod
-    def horizontal(self, obs: Observation) -> tuple[float, float]:
-        """(x-axis torque on pitch, y-axis torque on roll) in N m."""
+    def horizontal(self, obs: Observation, thrust: float) -> tuple[float, float]:
+        """(x-axis torque on pitch, y-axis torque on roll) in N m, at collective ``thrust`` N."""
 
     def surface_gains(self, axis: int) -> tuple[float, float, float]:
         st = self.gains.super_twisting.x if axis == 0 else self.gains.super_twisting.y
         return st.k1, st.k2, st.k3
 
     def kappa(self, axis: int) -> float:
-        """Input gain of s' (eq 21): sigma g / I, 1/(kg m) * m/s^2 -> (m/s^5)/(N m)."""
+        """Input gain of s' (eq 21): sigma g / I, in (m/s^4)/(N m): a torque tau moves s' by kappa tau."""
         ixx, iyy, _ = self.params.inertia
         if axis == 0:
             return laws.SIGMA_X * self.params.gravity / iyy
@@ -121,7 +129,7 @@ class Controller(ABC):
         thrust = laws.altitude_thrust(p.mass, p.gravity, x[2], x[5], ref.pos[2], alt.kp, alt.kd, roll, pitch)
         yg = self.gains.yaw
         tau_z = laws.yaw_torque(yg.a1, yg.a2, yaw, obs.rates[2], ref.yaw)
-        tau_xaxis, tau_yaxis = self.horizontal(obs)
+        tau_xaxis, tau_yaxis = self.horizontal(obs, thrust)
         s = np.empty(2)
         for axis in range(2):
             e = obs.errors[axis]

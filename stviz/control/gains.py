@@ -25,9 +25,9 @@ class SuperTwistingAxis:
     k1: float = param(0.9, "1/s^3", "surface gain on position error", ge=-1e4, le=1e4)
     k2: float = param(1.5, "1/s^2", "surface gain on velocity error", ge=-1e4, le=1e4)
     k3: float = param(1.5, "1/s", "surface gain on acceleration error", ge=-1e4, le=1e4)
-    g1: float = param(15.37, "(m/s^5)/(m/s^3)^0.5", "super-twisting proportional gain", ge=0.0, le=1e5)
-    g2: float = param(12.75, "m/s^6", "super-twisting integral gain", ge=0.0, le=1e6)
-    L: float | None = param(None, "", "disturbance bound: derive g1, g2 from it", ge=0.0, le=1e6)
+    g1: float = param(15.37, "m^0.5/s^2.5", "super-twisting gain on |s|^(1/2) sign(s)", ge=0.0, le=1e5)
+    g2: float = param(12.75, "m/s^5", "super-twisting gain on the integral of sign(s)", ge=0.0, le=1e6)
+    L: float | None = param(None, "m/s^5", "disturbance bound: derive g1, g2 from it", ge=0.0, le=1e6)
 
     def __post_init__(self) -> None:
         # with L given, g1 and g2 always follow it: one source of truth
@@ -45,7 +45,7 @@ class SuperTwistingAxis:
 class SMCAxis:
     """First-order sliding mode on the same surface as super-twisting."""
 
-    gain: float = param(80.0, "m/s^5", "switching gain K", ge=0.0, le=1e5)
+    gain: float = param(80.0, "m/s^4", "switching gain K", ge=0.0, le=1e5)
     eps: float = param(0.5, "m/s^3", "boundary layer of tanh(s/eps) (smc-tanh only)", gt=0.0, le=1e4)
 
 
@@ -73,6 +73,34 @@ class PDGains:
     x: PDAxis = field(default_factory=PDAxis)
     y: PDAxis = field(default_factory=PDAxis)
     attitude: PDAttitude = field(default_factory=PDAttitude)
+
+
+@dataclass(frozen=True)
+class PIDAxis:
+    """Outer position PID of the PID cascade, one axis (position error e1 in m)."""
+
+    kp: float = param(0.9, "1/s^2", "position gain", ge=0.0, le=1e4)
+    ki: float = param(0.3, "1/s^3", "position integral gain", ge=0.0, le=1e4)
+    kd: float = param(1.6, "1/s", "velocity gain (on the measured velocity)", ge=0.0, le=1e4)
+
+
+@dataclass(frozen=True)
+class PIDAttitude:
+    """Inner attitude PID of the PID cascade (scaled by the inertia), as PX4 and ArduPilot fly."""
+
+    kp: float = param(100.0, "1/s^2", "attitude gain", ge=0.0, le=1e6)
+    ki: float = param(500.0, "1/s^3", "attitude integral gain", ge=0.0, le=1e7)
+    kd: float = param(20.0, "1/s", "attitude rate gain (on the measured rate)", ge=0.0, le=1e4)
+    max_tilt_deg: float = param(35.0, "deg", "tilt command limit", gt=0.0, le=80.0)
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """The PID cascade baseline: integral action on both loops, anti-windup at the tilt and rotor limits."""
+
+    x: PIDAxis = field(default_factory=PIDAxis)
+    y: PIDAxis = field(default_factory=PIDAxis)
+    attitude: PIDAttitude = field(default_factory=PIDAttitude)
 
 
 @dataclass(frozen=True)
@@ -118,3 +146,4 @@ class Gains:
     pd: PDGains = field(default_factory=PDGains)
     altitude: AltitudeGains = field(default_factory=AltitudeGains)
     yaw: YawGains = field(default_factory=YawGains)
+    pid: PIDGains = field(default_factory=PIDGains)

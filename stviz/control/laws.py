@@ -149,3 +149,65 @@ def pd_axis(
     tilt = math.atan(acc / (sigma * g))
     tilt = min(max_tilt, max(-max_tilt, tilt))
     return inertia * (att_kp * (tilt - angle) - att_kd * angle_rate)
+
+
+@njit
+def torque_limit(thrust: float, arm: float, fmax: float) -> float:
+    """Largest roll or pitch torque (N m) the rotors give at collective ``thrust`` N without clipping.
+
+    The mixer puts thrust/4 -+ tau/(2 arm) on the two rotors of an arm, each held
+    in [0, fmax]: |tau| <= 2 arm min(thrust/4, fmax - thrust/4) (0 when the
+    collective alone saturates). The PID's attitude integral stops winding up there.
+    """
+    quarter = 0.25 * thrust
+    return max(0.0, 2.0 * arm * min(quarter, fmax - quarter))
+
+
+@njit
+def pid_axis(
+    sigma: float,
+    g: float,
+    inertia: float,
+    e1: float,
+    e2: float,
+    rdd: float,
+    angle: float,
+    angle_rate: float,
+    kp: float,
+    ki: float,
+    kd: float,
+    att_kp: float,
+    att_ki: float,
+    att_kd: float,
+    max_tilt: float,
+    tau_max: float,
+    i_pos: float,
+    i_att: float,
+    period: float,
+) -> tuple[float, float, float]:
+    """Cascade PID for one horizontal axis, as PX4 and ArduPilot fly it. Returns (tau N m, i_pos', i_att').
+
+    Position loop: a = r'' - kp e1 - ki i_pos - kd e2, with ``i_pos`` the integral
+    of e1 (m s) and the reference acceleration as feed-forward; the D term acts on
+    the measured velocity (e2 = v - r', r' a smooth feed-forward), not on a
+    differentiated error. Tilt = atan(a / (sigma g)), limited to ``max_tilt`` rad.
+    Attitude loop: tau = I (att_kp (tilt - a) + att_ki i_att - att_kd a'), with
+    ``i_att`` the integral of the tilt error (rad s) and the D term on the measured
+    angle rate (no kick when the tilt command jumps).
+
+    Anti-windup by conditional integration: an integral holds while its loop's
+    output is at its limit (the tilt at ``max_tilt``, the torque at ``tau_max``,
+    see :func:`torque_limit`) and integrating would push it further.
+    """
+    acc = rdd - kp * e1 - ki * i_pos - kd * e2
+    tilt_raw = math.atan(acc / (sigma * g))
+    tilt = min(max_tilt, max(-max_tilt, tilt_raw))
+    # integrating e1 moves the tilt by -ki e1 period / (sigma g) (times a positive factor)
+    if (tilt_raw - tilt) * (-e1 * sigma) <= 0.0:
+        i_pos = i_pos + e1 * period
+    err = tilt - angle
+    tau = inertia * (att_kp * err + att_ki * i_att - att_kd * angle_rate)
+    excess = tau - min(tau_max, max(-tau_max, tau))
+    if excess * err <= 0.0:
+        i_att = i_att + err * period
+    return tau, i_pos, i_att

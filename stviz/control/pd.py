@@ -1,8 +1,10 @@
-"""Cascade PD baseline (DESIGN §4).
+"""Cascade PD: the paper's kind of baseline, with no integral action (DESIGN §4).
 
 The paper compares against a PD controller whose structure and gains it does
 not publish. This one is a standard cascade, tuned so that without disturbance
-it tracks about as well as super-twisting (a test holds it to that).
+it tracks about as well as super-twisting (a test holds it to that). Without an
+integral it cannot remove a matched torque; ``pid`` is the baseline that
+practitioners fly.
 """
 
 from __future__ import annotations
@@ -17,10 +19,10 @@ class PD(Controller):
     """Position PD (with reference acceleration feed-forward) -> tilt -> attitude PD."""
 
     name = "pd"
-    label = "PD cascade (baseline)"
-    summary = "position PD -> tilt -> attitude PD; the paper's own PD gains are unpublished"
+    label = "PD cascade (the paper's baseline, no integral)"
+    summary = "the paper's kind of baseline: position PD -> tilt -> attitude PD, no integral action (its gains are unpublished)"
 
-    def horizontal(self, obs: Observation) -> tuple[float, float]:
+    def horizontal(self, obs: Observation, thrust: float) -> tuple[float, float]:
         pd = self.gains.pd
         att = pd.attitude
         ixx, iyy, _ = self.params.inertia

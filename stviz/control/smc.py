@@ -11,7 +11,7 @@ class _FirstOrderSMC(Controller):
 
     smooth: bool = False
 
-    def horizontal(self, obs: Observation) -> tuple[float, float]:
+    def horizontal(self, obs: Observation, thrust: float) -> tuple[float, float]:
         out = [0.0, 0.0]
         for axis, smc in enumerate((self.gains.smc.x, self.gains.smc.y)):
             k1, k2, k3 = self.surface_gains(axis)

@@ -21,7 +21,10 @@ class SuperTwisting(Controller):
         #: w = -g2 * integral of sign(s) per axis, the controller's state
         self.integral = [0.0, 0.0]
 
-    def horizontal(self, obs: Observation) -> tuple[float, float]:
+    def state_vector(self) -> list[float]:
+        return [*self.integral, 0.0, 0.0]
+
+    def horizontal(self, obs: Observation, thrust: float) -> tuple[float, float]:
         out = [0.0, 0.0]
         for axis, st in enumerate((self.gains.super_twisting.x, self.gains.super_twisting.y)):
             e1, e2, e3, e4 = obs.errors[axis]
