@@ -625,13 +625,22 @@ class Dashboard:
         state = "playing" if snap.playing else "paused"
         t = first.t if first else 0.0
         flown = ", ".join(f.name for f in snap.flights)
+
+        def lag(seconds: float) -> str:
+            """ms under a second, then seconds: a 3 s stall reads "3.0 s"; 4 digit widths either way."""
+            if seconds < 0.9995:
+                text, unit = f"{seconds * 1e3:.0f}", "ms"
+            else:
+                text, unit = (f"{seconds:.1f}" if seconds < 99.95 else f"{seconds:.0f}"), "s"
+            return f"{_pad(text, 4)}{text} {unit}"
+
         # Short lines of constant width (numbers padded with figure spaces): this text changes
         # every frame, and a line that re-wraps would shift every control below it under the cursor.
         self.status_md.content = "  \n".join(
             (
                 f"t = {_pad(f'{t:.2f}', 6)}**{t:.2f} s** of {snap.preset.sim.duration:g} s · {state} · "
                 f"speed {snap.speed:g}×",
-                f"lag {_pad(f'{snap.lag_s * 1e3:.0f}', 3)}{snap.lag_s * 1e3:.0f} ms · preset `{snap.preset.name}`",
+                f"lag {lag(snap.lag_s)} · worst {lag(snap.worst_lag_s)} · preset `{snap.preset.name}`",
                 f"flying {flown}",
             )
         )

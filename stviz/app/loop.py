@@ -13,6 +13,7 @@ import dataclasses
 import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -33,6 +34,10 @@ PLOT_RATE_HZ = 25.0
 #: trail samples per simulated second, and how many are kept
 TRAIL_RATE_HZ = 10.0
 TRAIL_POINTS = 600
+#: wall seconds over which the dashboard's worst lag is taken
+LAG_WINDOW_S = 10.0
+#: further behind than this (wall s), the loop drops the time it owes instead of catching up
+MAX_BEHIND_S = 0.5
 
 # --- intents ------------------------------------------------------------------
 
@@ -210,7 +215,8 @@ class Snapshot:
     flights: tuple[FlightView, ...]
     playing: bool
     speed: float
-    lag_s: float
+    lag_s: float  #: how late the last control period was stepped against the wall clock (s)
+    worst_lag_s: float  #: the worst such lag of the last LAG_WINDOW_S of wall time (s)
     version: int  #: bumps when the flights are rebuilt (preset, compare, vehicle change)
     epoch: int  #: bumps on every reset
 
@@ -243,7 +249,13 @@ class SimLoop:
     the predicted path (n, 3) of the primary controller after a change.
     """
 
-    def __init__(self, preset: Preset, controller: str | None = None) -> None:
+    def __init__(
+        self,
+        preset: Preset,
+        controller: str | None = None,
+        *,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
         self.preset = preset
         self.primary = controller or preset.controller
         self.compare = False
@@ -256,10 +268,17 @@ class SimLoop:
         self.step_times = RingBuffer(6000, 1)  #: wall seconds per control period, last minute
         self.version = 0  #: bumps when the set of flights is rebuilt
         self.epoch = 0  #: bumps on every reset (a new run of the same flights)
-        self.lag_s = 0.0
-        self._debt = 0.0  #: simulated seconds owed to the wall clock
+        self.lag_s = 0.0  #: how late the last control period was stepped (wall s)
+        self.worst_lag_s = 0.0  #: the worst lag of the last LAG_WINDOW_S of wall time (s)
+        self.lag_history = RingBuffer(10_000, 1)  #: the lag of every period played (wall s)
+        self._clock = clock  #: wall seconds, monotonic
+        self._wall: float | None = None  #: wall time of the last advance
+        self._played = 0  #: control periods stepped while playing: the schedule's position
+        #: the schedule while playing: segments (wall s, position, periods per wall s), one per
+        #: speed; period k is due when the segment holding it reaches k. Cleared by a pause.
+        self._schedule: deque[tuple[float, float, float]] = deque()
+        self._worst: deque[tuple[float, float]] = deque()  #: (wall s, lag s), lags decreasing
         self._auto_paused = False  #: paused by the loop (end, divergence), not by a person
-        self.lag_history = RingBuffer(10_000, 1)
         self._intents: queue.SimpleQueue[Intent] = queue.SimpleQueue()
         self._lock = threading.RLock()
         self._listeners: list[Listener] = []
@@ -437,43 +456,98 @@ class SimLoop:
                 if f.sim.trace.n > 1 and f.sim.t > self.metrics_from:
                     f.metrics = compute_metrics(f.sim, self.metrics_from)
 
-    def advance(self, wall_dt: float) -> int:
-        """Apply intents, then step as many control periods as ``wall_dt`` x speed covers."""
+    def advance(self, wall_dt: float | None = None) -> int:
+        """Apply intents, then step every control period due by now; returns how many stepped.
+
+        Period k is due at the wall time when the run, played at its speeds since the last
+        pause, reaches k periods. ``lag_s`` is how late (wall s) the last period was stepped
+        after its due time. A period more than ``MAX_BEHIND_S`` late drops the time still owed
+        (the sim stays live), but that period keeps its whole lateness: a stall shows, in
+        ``lag_s``, ``worst_lag_s`` and ``lag_history``. Pausing is not lag. Time comes from the
+        clock, or, given ``wall_dt``, from a wall time advanced by that much (tests, no clock).
+        """
+        if wall_dt is None:
+            now = self._clock()
+            start = now if self._wall is None else self._wall
+            stamp = self._clock
+        else:
+            start = self._wall or 0.0
+            now = start + wall_dt
+
+            def stamp() -> float:
+                return now
+
+        self._wall = now
         self.apply_pending()
+        self._forget_lag(now)
         if not self.playing:
+            self._schedule.clear()
             self.lag_s = 0.0
             return 0
-        period = self.flights[0].sim.period
-        self._debt += wall_dt * self.speed
+        self._follow_speed(start)  # played since the last advance
         steps = 0
         with self._lock:
-            while self._debt >= period and self.playing:
+            while self.playing:
+                due = self._due(self._played + 1)
+                if due > now + 1e-9:
+                    break
                 if not self._step_all():
                     break
-                self._debt -= period
+                self._played += 1
                 steps += 1
+                done = stamp()
+                self._record_lag(done, max(0.0, done - due))
+                if done - due > MAX_BEHIND_S:  # drop what is owed; its lateness is recorded above
+                    self._schedule.clear()
+                    self._follow_speed(done)
                 if steps % 10 == 0:  # let intents in between bursts at high speed
                     self.apply_pending()
-        self.lag_s = self._debt / self.speed
-        if self._debt > 0.5 * self.speed:  # more than half a second behind: drop, and say so in lag
-            self._debt = 0.0
+                    self._follow_speed(stamp())
         return steps
 
+    def _follow_speed(self, wall: float) -> None:
+        """Start the schedule at ``wall``, or a new segment there if speed or period changed."""
+        rate = self.speed / self.flights[0].sim.period  # periods per wall second
+        if not self._schedule:
+            self._schedule.append((wall, float(self._played), rate))
+            return
+        w0, k0, r0 = self._schedule[-1]
+        if rate != r0:
+            self._schedule.append((wall, k0 + (wall - w0) * r0, rate))
+
+    def _due(self, k: int) -> float:
+        """Wall time at which the schedule reaches ``k`` periods (``k`` only grows)."""
+        while len(self._schedule) > 1 and self._schedule[1][1] < k:
+            self._schedule.popleft()
+        w0, k0, rate = self._schedule[0]
+        return w0 + (k - k0) / rate
+
+    def _record_lag(self, wall: float, lag: float) -> None:
+        self.lag_s = lag
+        self.lag_history.push(np.array([lag]))
+        while self._worst and self._worst[-1][1] <= lag:
+            self._worst.pop()
+        self._worst.append((wall, lag))
+        self.worst_lag_s = self._worst[0][1]
+
+    def _forget_lag(self, now: float) -> None:
+        while self._worst and self._worst[0][0] < now - LAG_WINDOW_S:
+            self._worst.popleft()
+        self.worst_lag_s = self._worst[0][1] if self._worst else 0.0
+
     def run(self, stop: threading.Event | None = None, tick: float = 0.005) -> None:
-        """Loop thread body: advance in real time until ``stop`` is set."""
+        """Loop thread body: advance by the clock until ``stop`` is set."""
         stop = stop or self._stop
-        last = time.perf_counter()
-        last_metrics = last
+        self._wall = None  # the schedule starts now, not when the loop was built
+        self._schedule.clear()
+        last_metrics = self._clock()
         while not stop.is_set():
-            now = time.perf_counter()
-            self.advance(now - last)
-            if self.playing:
-                self.lag_history.push(np.array([self.lag_s]))
-            last = now
+            now = self._clock()
+            self.advance()
             if now - last_metrics > 0.5:
                 self.update_metrics()
                 last_metrics = now
-            spent = time.perf_counter() - now
+            spent = self._clock() - now
             time.sleep(max(0.0, tick - spent))
 
     def start(self) -> None:
@@ -557,11 +631,13 @@ class SimLoop:
                 self.playing,
                 self.speed,
                 self.lag_s,
+                self.worst_lag_s,
                 self.version,
                 self.epoch,
             )
 
     def lag_percentiles(self) -> dict[str, float]:
+        """Percentiles of ``lag_history``: how late each control period was stepped (wall s)."""
         lags = self.lag_history.view()[:, 0]
         if lags.size == 0:
             return {"p50": 0.0, "p95": 0.0, "p99": 0.0, "max": 0.0}
