@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from stviz.analysis import METRIC_NAMES, AxisMetrics, axis_metrics, settle_band
+from stviz.conditions import as_json, preset_report
 from stviz.control import REGISTRY
 from stviz.presets import Preset
 from stviz.sim import TRACE_COLUMNS, TRACE_UNITS, Simulation
@@ -24,6 +25,8 @@ class RunResult:
     controller: str
     sim: Simulation
     metrics: dict[str, AxisMetrics]
+    #: the gain conditions of the preset (``stviz.conditions.as_json``), l2 also estimated from a flight
+    analysis: dict[str, Any] | None = None
 
     def summary(self) -> dict[str, Any]:
         """The ``summary.json`` object of one run."""
@@ -37,6 +40,8 @@ class RunResult:
         if sim.divergence is not None:
             out["divergence"] = {"time_s": sim.divergence.time, "reason": sim.divergence.reason}
         out["metrics"] = {axis: m.as_dict() for axis, m in self.metrics.items()}
+        if self.analysis is not None:
+            out["analysis"] = self.analysis
         return out
 
 
@@ -60,14 +65,33 @@ def run_one(
     return RunResult(controller, sim, compute_metrics(sim, metrics_from))
 
 
-def run_many(preset: Preset, controllers: Iterable[str], metrics_from: float = 0.0) -> list[RunResult]:
-    """Run several controllers on one and the same disturbance realisation."""
+def run_many(
+    preset: Preset, controllers: Iterable[str], metrics_from: float = 0.0, analysis: bool = True
+) -> list[RunResult]:
+    """Run several controllers on one and the same disturbance realisation.
+
+    With ``analysis`` each result carries the preset's gain conditions, l2 estimated from
+    the super-twisting flight (flown here if it is not among ``controllers``) from ``metrics_from`` on.
+    """
     series = preset.build_disturbances()
     results = []
     for name in controllers:
         sim = Simulation(preset, name, series=series)
         results.append(run_one(preset, name, metrics_from, sim))
+    if analysis and results:
+        report = as_json(preset_report(preset, _st_flight(results), metrics_from))
+        for r in results:
+            r.analysis = report
     return results
+
+
+def _st_flight(results: list[RunResult]) -> Any:
+    """(t, {axis: s}) of the super-twisting run among ``results``, or True to fly one."""
+    for r in results:
+        if r.controller == "super-twisting":
+            tr = r.sim.trace
+            return tr["t"], {"x": tr["s_x"], "y": tr["s_y"]}
+    return True
 
 
 def controller_names(choice: str) -> list[str]:

@@ -14,14 +14,14 @@ from stviz.results import run_one
 from stviz.sim import FINISHED
 
 G = 9.81
-I = 0.0121
+INERTIA = 0.0121
 BIG = 1e9  # a torque limit that never binds
 
 
 def law(**kw: float) -> tuple[float, float, float]:
     """pid_axis with paper-sim's default gains, overridable by name."""
     args = dict(
-        sigma=SIGMA_X, g=G, inertia=I, e1=0.0, e2=0.0, rdd=0.0, angle=0.0, angle_rate=0.0,
+        sigma=SIGMA_X, g=G, inertia=INERTIA, e1=0.0, e2=0.0, rdd=0.0, angle=0.0, angle_rate=0.0,
         kp=0.9, ki=0.3, kd=1.6, att_kp=100.0, att_ki=500.0, att_kd=20.0,
         max_tilt=math.radians(35.0), tau_max=BIG, i_pos=0.0, i_att=0.0, period=0.01,
     )  # fmt: skip
@@ -33,9 +33,9 @@ def test_position_pid_sets_the_tilt_the_attitude_loop_tracks():
     # e1 = 0.1 m, e2 = 0.2 m/s, i_pos = 0.5 m s, r'' = 0.05 m/s^2:
     # a = 0.05 - 0.9*0.1 - 0.3*0.5 - 1.6*0.2 = 0.05 - 0.09 - 0.15 - 0.32 = -0.51 m/s^2
     # tilt = atan(-0.51 / 9.81) on x (sigma = +1); attitude 0, rate 0, i_att 0:
-    # tau = I * 100 * tilt
+    # tau = INERTIA * 100 * tilt
     tau, _, _ = law(e1=0.1, e2=0.2, i_pos=0.5, rdd=0.05)
-    assert tau == pytest.approx(I * 100.0 * math.atan(-0.51 / G), rel=1e-12)
+    assert tau == pytest.approx(INERTIA * 100.0 * math.atan(-0.51 / G), rel=1e-12)
 
 
 def test_y_axis_tilts_the_other_way():
@@ -49,12 +49,12 @@ def test_attitude_pid_terms():
     # tilt command 0 (no position error); angle 0.02 rad, rate 0.3 rad/s, i_att = 0.001 rad s:
     # tau = I (100 (0 - 0.02) + 500 * 0.001 - 20 * 0.3) = I (-2 + 0.5 - 6) = -7.5 I
     tau, _, _ = law(angle=0.02, angle_rate=0.3, i_att=0.001)
-    assert tau == pytest.approx(-7.5 * I, rel=1e-12)
+    assert tau == pytest.approx(-7.5 * INERTIA, rel=1e-12)
 
 
 def test_integrals_accumulate_error_times_period():
     # i_pos' = i_pos + e1 T = 0.5 + 0.1 * 0.01; tilt error = tilt - angle, i_att' = i_att + (tilt - 0.02) T
-    tau, i_pos, i_att = law(e1=0.1, i_pos=0.5, angle=0.02, i_att=0.001)
+    _, i_pos, i_att = law(e1=0.1, i_pos=0.5, angle=0.02, i_att=0.001)
     tilt = math.atan((-0.9 * 0.1 - 0.3 * 0.5) / G)
     assert i_pos == pytest.approx(0.5 + 0.001, rel=1e-12)
     assert i_att == pytest.approx(0.001 + (tilt - 0.02) * 0.01, rel=1e-12)
@@ -63,7 +63,7 @@ def test_integrals_accumulate_error_times_period():
 def test_tilt_is_limited():
     # a demand of 50 m/s^2 asks for atan(50/9.81) = 79 deg; the command is held at 35 deg
     tau, _, _ = law(rdd=50.0)
-    assert tau == pytest.approx(I * 100.0 * math.radians(35.0), rel=1e-12)
+    assert tau == pytest.approx(INERTIA * 100.0 * math.radians(35.0), rel=1e-12)
 
 
 def test_position_integral_holds_while_the_tilt_is_limited_and_would_wind_further():
@@ -82,13 +82,15 @@ def test_position_integral_holds_while_the_tilt_is_limited_and_would_wind_furthe
 
 
 def test_attitude_integral_holds_at_the_rotor_limit():
-    # tilt error 0.1 rad: tau = I * 100 * 0.1 = 0.121 N m; a limit of 0.05 N m binds
+    # tilt error 0.1 rad: tau = INERTIA * 100 * 0.1 = 0.121 N m; a limit of 0.05 N m binds
     _, _, i_att = law(angle=-0.1, tau_max=0.05, i_att=0.002)
     assert i_att == 0.002
     # an error that pulls the torque back from the limit still integrates
     _, _, i_att = law(angle=-0.1, angle_rate=-1.0, tau_max=0.05, i_att=0.002)  # tau = I(10 + 20) > 0.05
     assert i_att == 0.002
-    _, _, i_att = law(angle=0.1, angle_rate=-1.0, tau_max=0.05, i_att=0.002)  # tau = I(-10 + 20) = 0.121 > 0.05
+    _, _, i_att = law(
+        angle=0.1, angle_rate=-1.0, tau_max=0.05, i_att=0.002
+    )  # tau = I(-10 + 20) = 0.121 > 0.05
     assert i_att == pytest.approx(0.002 - 0.1 * 0.01, rel=1e-12)
 
 
@@ -106,7 +108,9 @@ LATE = 20.0
 
 def scaled(preset: Preset, factor: float) -> Preset:
     m = preset.matched
-    return dataclasses.replace(preset, matched=MatchedSpec(m.amplitude * factor, m.frequency, m.bias * factor))
+    return dataclasses.replace(
+        preset, matched=MatchedSpec(m.amplitude * factor, m.frequency, m.bias * factor)
+    )
 
 
 def late(preset: Preset, controller: str) -> dict[str, float]:
