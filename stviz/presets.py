@@ -162,21 +162,51 @@ def _check_number(value: Any, kind: type, where: str, bounds: Any) -> float | in
             if not value.is_integer():
                 raise PresetError(f"{where}: expected an integer, got {_show(value)}")
             value = int(value)
+        problem = _int_violation(value, bounds)
     else:
-        value = float(value)
-    problem = bounds.violation(float(value))
+        try:
+            value = float(value)
+        except OverflowError:  # TOML integers are unbounded; 400 digits is no float
+            raise PresetError(
+                f"{where}: must be a finite number (at most about 1.8e308), got {_show(value)}"
+            ) from None
+        problem = bounds.violation(value)
     if problem:
         raise PresetError(f"{where}: {problem}, got {_show(value)}")
     return value
 
 
+def _int_violation(value: int, bounds: Any) -> str | None:
+    """``Bounds.violation`` for integers, compared exactly.
+
+    Through a float, 2**63 - 1 (the largest seed) rounds up past its own bound,
+    and an integer of 400 digits does not convert at all.
+    """
+    checks = (
+        ("must be >", bounds.gt, lambda b: value > b),
+        ("must be >=", bounds.ge, lambda b: value >= b),
+        ("must be <", bounds.lt, lambda b: value < b),
+        ("must be <=", bounds.le, lambda b: value <= b),
+    )
+    for phrase, bound, inside in checks:
+        if bound is not None and not inside(bound):
+            shown = int(bound) if float(bound).is_integer() else f"{bound:g}"
+            return f"{phrase} {shown}"
+    return None
+
+
 def _show(value: Any) -> str:
+    """A value as it reads in an error line: short, whatever its size."""
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)
-    if isinstance(value, (dict, list)):
-        text = json.dumps(value)
-        return text if len(text) < 60 else text[:57] + "..."
-    return repr(value)
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 128:
+        sign = "a negative" if value < 0 else "an"
+        try:
+            return f"{sign} integer of {len(str(abs(value)))} digits"
+        except ValueError:  # more digits than Python converts to text
+            return f"{sign} integer of more than 4300 digits"
+    text = json.dumps(value) if isinstance(value, (dict, list)) else repr(value)
+    return text if len(text) < 60 else text[:57] + "..."
 
 
 def _convert(value: Any, hint: Any, where: str, fmeta: dict[str, Any]) -> Any:
@@ -295,6 +325,13 @@ def parse_toml(text: str, source: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise PresetError(f"{source}: not valid TOML: {err}") from None
+    except ValueError as err:  # an integer longer than Python reads (4300 digits)
+        raise PresetError(f"{source}: not valid TOML: {_first_clause(err)}") from None
+
+
+def _first_clause(err: Exception) -> str:
+    """Python's text for an over-long integer, without its advice to call sys.set_int_max_str_digits."""
+    return str(err).split(";")[0]
 
 
 def read_preset_file(path: Path) -> dict[str, Any]:
@@ -370,10 +407,13 @@ def apply_overrides(table: dict[str, Any], overrides: list[str]) -> dict[str, An
     """Apply ``dotted.key=value`` overrides (value in TOML syntax, bare words as strings)."""
     out = _deep_copy(table)
     for item in overrides:
+        label = f"--set {_show(item)}"
         if "=" not in item:
-            raise PresetError(f"--set {item!r}: expected key=value, e.g. vehicle.mass=1.2")
+            raise PresetError(f"{label}: expected key=value, e.g. vehicle.mass=1.2")
         key, raw = item.split("=", 1)
-        _set_path(out, key.strip().split("."), _parse_value(raw.strip()), f"--set {item!r}")
+        if not key.strip():
+            raise PresetError(f"{label}: no key before '='; expected key=value, e.g. vehicle.mass=1.2")
+        _set_path(out, key.strip().split("."), _parse_value(raw.strip(), label), label)
     return out
 
 
@@ -445,11 +485,13 @@ def _check_key_path(path: list[str], label: str) -> None:
         raise PresetError(f"{label}: {'.'.join(path)} is a table; set one of its keys")
 
 
-def _parse_value(raw: str) -> Any:
+def _parse_value(raw: str, label: str = "--set") -> Any:
     try:
         return tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         return raw  # bare word, e.g. wind.model=dryden
+    except ValueError as err:  # an integer longer than Python reads (4300 digits)
+        raise PresetError(f"{label}: {_first_clause(err)}") from None
 
 
 # --- writing ------------------------------------------------------------------

@@ -213,7 +213,7 @@ def resolve_key(name: str, axis: str = "both") -> tuple[str, ...]:
 
 def parse_grid(text: str) -> tuple[str, NDArray[np.float64]]:
     """``KEY=START:STOP:COUNT`` -> (KEY, numpy.linspace(START, STOP, COUNT)); the key is not resolved here."""
-    label = f"--grid {text!r}"
+    label = f"--grid {_cut(text)!r}"
     form = "expected KEY=START:STOP:COUNT, e.g. g1=10:20:11"
     if "=" not in text:
         raise SweepError(f"{label}: {form}")
@@ -226,19 +226,26 @@ def parse_grid(text: str) -> tuple[str, NDArray[np.float64]]:
         start, stop = float(parts[0]), float(parts[1])
     except ValueError:
         raise SweepError(
-            f"{label}: START and STOP must be numbers, got {parts[0]!r} and {parts[1]!r}"
+            f"{label}: START and STOP must be numbers, got {_cut(parts[0])!r} and {_cut(parts[1])!r}"
         ) from None
     if not (math.isfinite(start) and math.isfinite(stop)):
         raise SweepError(f"{label}: START and STOP must be finite numbers")
     try:
         count = int(parts[2])
     except ValueError:
-        raise SweepError(f"{label}: COUNT must be a whole number >= 1, got {parts[2]!r}") from None
+        raise SweepError(f"{label}: COUNT must be a whole number >= 1, got {_cut(parts[2])!r}") from None
     if count < 1:
-        raise SweepError(f"{label}: COUNT must be a whole number >= 1, got {count}")
+        raise SweepError(f"{label}: COUNT must be a whole number >= 1, got {_cut(str(count))}")
     if count > MAX_CELLS:
-        raise SweepError(f"{label}: COUNT {count} is more than the {MAX_CELLS} cells a sweep may have")
+        raise SweepError(
+            f"{label}: COUNT {_cut(str(count))} is more than the {MAX_CELLS} cells a sweep may have"
+        )
     return key, np.linspace(start, stop, count)
+
+
+def _cut(text: str, width: int = 40) -> str:
+    """``text`` cut short for an error line: a 400-digit COUNT need not be echoed whole."""
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def _num(v: float) -> str:
