@@ -17,7 +17,7 @@ import time
 import pytest
 from playwright.sync_api import sync_playwright
 
-from stviz.app.loop import LAG_WINDOW_S, Pause, Play, SimLoop
+from stviz.app.loop import LAG_WINDOW_S, Pause, Play, SetSpeed, SimLoop
 from tests.browser import free_port, launch, open_page, wait_for
 
 PERIOD = 0.01  #: paper-sim's control period (s)
@@ -97,6 +97,18 @@ def test_pausing_is_not_lag(paper_sim):
     play(loop, clock, 1.0)
     assert sim_t(loop) == pytest.approx(2.0, abs=1.5 * PERIOD)
     assert loop.lag_history.view()[:, 0].max() < PERIOD and loop.worst_lag_s < PERIOD
+
+
+def test_a_speed_change_is_not_lag(paper_sim):
+    loop, clock = started(paper_sim)
+    play(loop, clock, 1.0)
+    loop.post(SetSpeed(20.0))
+    play(loop, clock, 1.0)  # 20 simulated seconds in one wall second, each period on time
+    assert sim_t(loop) == pytest.approx(21.0, abs=1.5 * PERIOD)
+    loop.post(SetSpeed(1.0))
+    play(loop, clock, 1.0)
+    assert sim_t(loop) == pytest.approx(22.0, abs=1.5 * PERIOD)
+    assert loop.lag_history.view()[:, 0].max() < TICK + 1e-9 and loop.worst_lag_s < PERIOD
 
 
 def test_the_worst_lag_forgets_after_ten_seconds_of_wall_time(paper_sim):
