@@ -165,16 +165,24 @@ def format_table(results: list[RunResult], metrics_from: float) -> str:
     head = f"{'controller':<16}{'axis':<5}" + "".join(HEADERS[m].rjust(w) for m in METRIC_NAMES)
     lines += [head, "-" * len(head)]
     for r in results:
+        times = r.sim.trace["t"]
+        window = times[times >= metrics_from - 1e-12]
+        t0 = float(window[0]) if window.size else None
         for axis, m in r.metrics.items():
             d = m.as_dict()
-            lines.append(f"{r.controller:<16}{axis:<5}" + "".join(_fmt(d[k], w) for k in METRIC_NAMES))
+            cells = [_fmt(d[k], w) for k in METRIC_NAMES]
+            if t0 is not None and d["settling_time"] == t0:
+                # inside the band from the window's first sample: its time would read as a settling time
+                cells[METRIC_NAMES.index("settling_time")] = "in band".rjust(w)
+            lines.append(f"{r.controller:<16}{axis:<5}" + "".join(cells))
         if r.sim.divergence is not None:
             lines.append(
                 f"  !! {r.controller} {r.sim.divergence.describe()}; metrics cover the run up to then"
             )
     lines.append(
         "effort = integral of tau^2 (N^2 m^2 s); chatter = total variation of tau per second (N m/s); "
-        "settle = time after which |e| stays within 2 % of the path length"
+        "settle = time after which |e| stays within 2 % of the path length "
+        "('in band': inside it from the window's start on)"
     )
     return "\n".join(lines)
 

@@ -138,7 +138,8 @@ def test_load_preset_and_analysis():
     loop.advance(0.0)
     assert loop.preset.name == "paper-outdoor" and loop.flights[0].sim.preset.wind.model == "dryden"
     a = analyse(loop.preset)
-    assert a.hurwitz["x"].stable and a.condition["x"].l2 == pytest.approx(9.81 / 0.0121 * 0.01 * 0.5)
+    assert a["x"].hurwitz.stable and a["x"].l2_preset == pytest.approx(9.81 / 0.0121 * 0.01 * 0.5)
+    assert a["x"].l2_flown is not None and a["x"].verdict() == "necessary fails"
 
 
 def test_preview_is_the_same_core_run(paper_sim):

@@ -165,7 +165,7 @@ def test_divergence_pauses_with_a_visible_notice_and_reset_recovers(page, dash):
 
 
 def test_exported_preset_runs_from_the_command_line(page, dash, tmp_path):
-    set_slider(page, "g2 (m/s⁶)", 20.0)
+    set_slider(page, "g2 (m/s⁵)", 20.0)
     wait_for(lambda: dash.loop.preset.super_twisting.x.g2 == 20.0, 120, "g2 to reach the sim")
     with page.expect_download(timeout=30_000) as dl:
         page.get_by_role("button", name="Download preset (.toml)").click()

@@ -39,6 +39,7 @@ from stviz.app.loop import (
     Step,
     analyse,
 )
+from stviz.conditions import AxisReport
 from stviz.control import REGISTRY
 from stviz.disturbance import WIND_MODELS
 from stviz.errors import UserError
@@ -76,20 +77,22 @@ def _st_sliders(axis: str) -> list[SliderSpec]:
         SliderSpec(f"{p}.k1", "k1 (1/s³)", 0.0, 10.0, 0.01, "surface gain on position error e1"),
         SliderSpec(f"{p}.k2", "k2 (1/s²)", 0.0, 15.0, 0.01, "surface gain on velocity error e2"),
         SliderSpec(f"{p}.k3", "k3 (1/s)", 0.0, 15.0, 0.01, "surface gain on acceleration error e3"),
-        SliderSpec(f"{p}.g1", "g1", 0.0, 60.0, 0.01, "super-twisting gain on |s|^½ sign(s) (eq 34)"),
-        SliderSpec(f"{p}.g2", "g2 (m/s⁶)", 0.0, 150.0, 0.01, "super-twisting gain on ∫sign(s) (eq 34)"),
+        SliderSpec(
+            f"{p}.g1", "g1 (m½/s^2.5)", 0.0, 60.0, 0.01, "super-twisting gain on |s|^½ sign(s) (eq 34)"
+        ),
+        SliderSpec(f"{p}.g2", "g2 (m/s⁵)", 0.0, 150.0, 0.01, "super-twisting gain on ∫sign(s) (eq 34)"),
     ]
 
 
 GAIN_TABS: dict[str, list[SliderSpec]] = {
     "x": [
         *_st_sliders("x"),
-        SliderSpec("smc.x.gain", "SMC K (m/s⁵)", 0.0, 400.0, 1.0, "first-order SMC switching gain"),
+        SliderSpec("smc.x.gain", "SMC K (m/s⁴)", 0.0, 400.0, 1.0, "first-order SMC switching gain"),
         SliderSpec("smc.x.eps", "SMC ε (m/s³)", 0.01, 5.0, 0.01, "tanh boundary layer (smc-tanh)"),
     ],
     "y": [
         *_st_sliders("y"),
-        SliderSpec("smc.y.gain", "SMC K (m/s⁵)", 0.0, 400.0, 1.0, "first-order SMC switching gain"),
+        SliderSpec("smc.y.gain", "SMC K (m/s⁴)", 0.0, 400.0, 1.0, "first-order SMC switching gain"),
         SliderSpec("smc.y.eps", "SMC ε (m/s³)", 0.01, 5.0, 0.01, "tanh boundary layer (smc-tanh)"),
     ],
     "PD": [
@@ -99,6 +102,24 @@ GAIN_TABS: dict[str, list[SliderSpec]] = {
         SliderSpec("pd.y.kd", "y kd (1/s)", 0.0, 10.0, 0.01, "PD velocity gain, y"),
         SliderSpec("pd.attitude.kp", "att kp (1/s²)", 0.0, 800.0, 1.0, "attitude loop ωn²"),
         SliderSpec("pd.attitude.kd", "att kd (1/s)", 0.0, 80.0, 0.1, "attitude loop 2ζωn"),
+    ],
+    "PID": [
+        SliderSpec("pid.x.kp", "x kp (1/s²)", 0.0, 10.0, 0.01, "PID position gain, x"),
+        SliderSpec("pid.x.ki", "x ki (1/s³)", 0.0, 5.0, 0.01, "PID position integral gain, x"),
+        SliderSpec(
+            "pid.x.kd", "x kd (1/s)", 0.0, 10.0, 0.01, "PID velocity gain, x (on the measured velocity)"
+        ),
+        SliderSpec("pid.y.kp", "y kp (1/s²)", 0.0, 10.0, 0.01, "PID position gain, y"),
+        SliderSpec("pid.y.ki", "y ki (1/s³)", 0.0, 5.0, 0.01, "PID position integral gain, y"),
+        SliderSpec(
+            "pid.y.kd", "y kd (1/s)", 0.0, 10.0, 0.01, "PID velocity gain, y (on the measured velocity)"
+        ),
+        SliderSpec("pid.attitude.kp", "att kp (1/s²)", 0.0, 800.0, 1.0, "attitude loop gain"),
+        SliderSpec("pid.attitude.ki", "att ki (1/s³)", 0.0, 5000.0, 1.0, "attitude integral gain"),
+        SliderSpec(
+            "pid.attitude.kd", "att kd (1/s)", 0.0, 80.0, 0.1, "attitude rate gain (on the measured rate)"
+        ),
+        SliderSpec("pid.attitude.max_tilt_deg", "max tilt (deg)", 5.0, 80.0, 1.0, "tilt command limit"),
     ],
     "z, yaw": [
         SliderSpec("altitude.kp", "z kp (1/s²)", 0.0, 30.0, 0.1, "altitude PD k_Pz (eq 12)"),
@@ -133,6 +154,31 @@ def _get(preset: Preset, key: str) -> Any:
     return obj
 
 
+def analysis_markdown(report: dict[str, AxisReport]) -> list[str]:
+    """Markdown lines of the analysis panel: Hurwitz, and super-twisting's conditions labelled by kind."""
+    lines = ["| axis | surface p³+k3p²+k2p+k1 | verdict |", "|---|---|---|"]
+    for axis, r in report.items():
+        lines.append(f"| {axis} | {r.hurwitz.describe()} | **{r.verdict()}** |")
+    lines += ["", "| axis | condition | kind | | numbers |", "|---|---|---|---|---|"]
+    for axis, r in report.items():
+        for c in r.conditions:
+            who = "" if c.controller == "super-twisting" else f" ({c.controller})"
+            lines.append(f"| {axis} | {c.name}{who} | {c.kind} | {'✓' if c.holds else '✗'} | {c.detail} |")
+    notes = []
+    for axis, r in report.items():
+        flown = f"{r.l2_flown:.3g}" if r.l2_flown is not None else "—"
+        absorb = f"; a bias is absorbed in ≈ {r.bias_absorption_s:.2g} s" if r.bias_absorption_s else ""
+        notes.append(f"{axis}: ℓ2 = {r.l2_preset:.3g} m/s⁵ from the matched torque, {flown} flown{absorb}")
+    lines += [
+        "",
+        "ℓ2 bounds the rate of the perturbation of ṡ. From the preset: κ·max|τ̇| of the matched torque; "
+        "flown: estimated from a headless super-twisting flight (ṡ − ν, 99th percentile, from the metrics "
+        "window's start, at least 2 s). " + " · ".join(notes) + ". Moreno–Osorio's bound is conservative: "
+        "it can fail where the flight is fine.",
+    ]
+    return lines
+
+
 def check_port_free(host: str, port: int) -> None:
     """Fail loudly if ``host:port`` is taken (viser alone would quietly take the next port)."""
     with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -165,6 +211,7 @@ class Dashboard:
         """``mavlink``: a ``MavlinkLink`` to mirror (opened here); ``publisher``: a ``SimPublisher``."""
         check_port_free(host, port)
         self.loop = SimLoop(preset)
+        self._conditions_cache: tuple[Preset, float, list[str]] | None = None
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.host, self.port = host, self.server.get_port()
         self.server.gui.configure_theme(
@@ -264,8 +311,8 @@ class Dashboard:
             self.preset_dd.on_update(self._on_preset)
             self.controller_dd = gui.add_dropdown(
                 "Controller", list(REGISTRY), initial_value=self.loop.primary,
-                hint="pd: cascade baseline (the paper's own PD gains are unpublished); super-twisting: the paper's; "
-                "smc-sign / smc-tanh: first-order sliding mode on the same surface",
+                hint="pd: the paper's kind of baseline, no integral (its gains are unpublished); pid: the cascade PX4 and "
+                "ArduPilot fly; super-twisting: the paper's; smc-sign / smc-tanh: first-order sliding mode on the same surface",
             )  # fmt: skip
             self.controller_dd.on_update(self._post(lambda e: SetController(e.target.value)))
             buttons = gui.add_button_group("Play / pause / step / reset", ("Play", "Pause", "Step", "Reset"))
@@ -316,13 +363,19 @@ class Dashboard:
                             hint="Levant's rule of the paper: g1 = 1.5√L, g2 = 1.1L",
                         )  # fmt: skip
                         lsl = gui.add_slider(
-                            "L (bound)", 0.0, 150.0, 0.1, float(st.L if st.L is not None else 10.0),
+                            "L (bound, m/s⁵)", 0.0, 150.0, 0.1, float(st.L if st.L is not None else 10.0),
                             hint="disturbance bound L used by the rule", disabled=st.L is None,
                         )  # fmt: skip
                         self._wire_derive(tab_name, derive, lsl)
                     if tab_name == "PD":
                         gui.add_markdown(
-                            "_The paper publishes no PD gains; this cascade is tuned to track as well as super-twisting without disturbance._"
+                            "_The paper's kind of baseline: no integral action. The paper publishes no PD "
+                            "gains; this cascade is tuned to track as well as super-twisting without disturbance._"
+                        )
+                    if tab_name == "PID":
+                        gui.add_markdown(
+                            "_What PX4 and ArduPilot fly: integral action on both loops, anti-windup at the "
+                            "tilt and rotor limits, derivative on the measured velocity and rate._"
                         )
                     for spec in specs:
                         self._add_slider(spec, p)
@@ -644,15 +697,7 @@ class Dashboard:
                 f"flying {flown}",
             )
         )
-        a = analyse(snap.preset)
-        lines = ["| axis | surface p³+k3p²+k2p+k1 | super-twisting condition |", "|---|---|---|"]
-        for axis in ("x", "y"):
-            h, c = a.hurwitz[axis], a.condition[axis]
-            lines.append(f"| {axis} | {h.describe()} | {c.describe()} |")
-        lines.append(
-            "\nSufficient (not necessary) condition of Moreno & Osorio, eq 39 corrected; "
-            "it assumes l2 = (g/I)·max|dτ/dt| of the matched torque and l1 = 0."
-        )
+        lines = self._conditions_lines(snap.preset)
         lines += [
             "",
             "| controller | axis | RMSE m | max m | chatter N m/s | effort |",
@@ -666,6 +711,15 @@ class Dashboard:
             if f.divergence:
                 lines.append(f"| {f.name} | — | **{f.divergence}** | | | |")
         self.analysis_md.content = "\n".join(lines)
+
+    def _conditions_lines(self, preset: Preset) -> list[str]:
+        """The gain-condition tables, recomputed only when the preset or the metrics window changes."""
+        start = self.loop.metrics_from
+        cached = self._conditions_cache
+        if cached is None or cached[0] is not preset or cached[1] != start:
+            cached = (preset, start, analysis_markdown(analyse(preset, start)))
+            self._conditions_cache = cached
+        return list(cached[2])
 
     # --- recording and export -------------------------------------------------------
     def _restart_recording(self) -> None:

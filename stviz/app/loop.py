@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from stviz.analysis import AxisMetrics, GainCondition, HurwitzReport, gain_condition, hurwitz
+from stviz.analysis import AxisMetrics
+from stviz.conditions import AxisReport, preset_report
 from stviz.control import REGISTRY
 from stviz.presets import Preset, PresetError, with_fields
 from stviz.results import compute_metrics
@@ -201,14 +202,6 @@ class FlightView:
 
 
 @dataclass(frozen=True)
-class Analysis:
-    """Hurwitz per axis and the super-twisting gain condition for the current gains."""
-
-    hurwitz: dict[str, HurwitzReport]
-    condition: dict[str, GainCondition]
-
-
-@dataclass(frozen=True)
 class Snapshot:
     preset: Preset
     primary: str
@@ -221,21 +214,13 @@ class Snapshot:
     epoch: int  #: bumps on every reset
 
 
-def analyse(preset: Preset, l1: float = 0.0) -> Analysis:
-    """Hurwitz and the gain condition, with l2 from the matched disturbance's rate bound.
+def analyse(preset: Preset, start: float = 0.0, flown: bool = True) -> dict[str, AxisReport]:
+    """Hurwitz and super-twisting's gain conditions per axis (``stviz.conditions``).
 
-    l2 bounds the derivative of the perturbation in s' (eq 38): kappa times
-    the matched torque's rate bound, kappa = g / I of the axis. l1 (the part
-    vanishing at s = 0) is taken as ``l1``, 0 by default.
+    With ``flown``, l2 is also estimated from a headless super-twisting flight of
+    ``preset`` (a few ms in the compiled loop), from ``start`` s on (at least 2 s).
     """
-    v = preset.vehicle
-    rate = preset.matched.rate_bound()
-    h, c = {}, {}
-    for axis, inertia in (("x", v.inertia[1]), ("y", v.inertia[0])):
-        st = getattr(preset.super_twisting, axis)
-        h[axis] = hurwitz(st.k1, st.k2, st.k3)
-        c[axis] = gain_condition(st.g1, st.g2, l1, v.gravity / inertia * rate)
-    return Analysis(h, c)
+    return preset_report(preset, flown or None, start)
 
 
 Listener = Callable[[str, str], None]
@@ -393,8 +378,8 @@ class SimLoop:
             for f in self.flights:
                 f.sim.set_gains(new.gains)
             if key.startswith("super_twisting."):
-                rep = analyse(new)
-                for axis, h in rep.hurwitz.items():
+                for axis, rep in analyse(new, flown=False).items():
+                    h = rep.hurwitz
                     if not h.stable:
                         self._notify(
                             "warning", f"{axis}-axis surface is not Hurwitz ({h.reason}): expect divergence"
