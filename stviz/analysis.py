@@ -93,6 +93,7 @@ METRIC_NAMES = (
     "settling_time",
     "effort",
     "chattering",
+    "max_angle_deg",
 )
 
 
@@ -103,7 +104,8 @@ class AxisMetrics:
     rmse m; iae m s (integral |e|); ise m^2 s (integral e^2); max_abs, final_abs m;
     settling_time s (absolute time after which |e| stays inside the band, None
     if it never does); effort N^2 m^2 s (integral tau^2); chattering N m/s
-    (total variation of the control torque per second).
+    (total variation of the control torque per second); max_angle_deg deg
+    (largest |tilt| of the axis's attitude angle).
     """
 
     rmse: float
@@ -114,6 +116,8 @@ class AxisMetrics:
     settling_time: float | None
     effort: float
     chattering: float
+    #: largest |tilt| of the axis (pitch for x, roll for y) in the window, deg; NaN if not given
+    max_angle_deg: float = math.nan
 
     def as_dict(self) -> dict[str, float | None]:
         return {k: (None if v is None or not math.isfinite(v) else float(v)) for k, v in asdict(self).items()}
@@ -125,14 +129,18 @@ def axis_metrics(
     torque: NDArray[np.float64],
     band: float,
     start: float = 0.0,
+    angle: NDArray[np.float64] | None = None,
 ) -> AxisMetrics:
     """Metrics for samples ``t`` (n,) s, ``error`` (n,) m, ``torque`` (n,) N m from ``start`` s.
+
+    ``angle`` (n,) rad: the axis's tilt (pitch for x, roll for y), for ``max_angle_deg``.
 
     Samples are at the control rate; integrals are rectangle sums over the
     sample period (the signals are held between samples).
     """
     keep = t >= start - 1e-12
     t, e, u = t[keep], error[keep], torque[keep]
+    a = angle[keep] if angle is not None else None
     if t.size == 0:
         nan = math.nan
         return AxisMetrics(nan, nan, nan, nan, nan, None, nan, nan)
@@ -155,6 +163,7 @@ def axis_metrics(
         settling_time=settling,
         effort=float(np.sum(u * u) * dt),
         chattering=float(np.sum(np.abs(np.diff(u))) / span),
+        max_angle_deg=math.degrees(float(np.max(np.abs(a)))) if a is not None else math.nan,
     )
 
 

@@ -444,15 +444,18 @@ def _control_lane(
 
 # --- metrics, accumulated on the fly (stviz.analysis.axis_metrics) -------------------
 #: metric indices, in the order of stviz.analysis.METRIC_NAMES
-M_RMSE, M_IAE, M_ISE, M_MAX_ABS, M_FINAL_ABS, M_SETTLING, M_EFFORT, M_CHATTERING = range(8)
-N_METRICS = 8
-_METRICS = ("rmse", "iae", "ise", "max_abs", "final_abs", "settling_time", "effort", "chattering")
+M_RMSE, M_IAE, M_ISE, M_MAX_ABS, M_FINAL_ABS, M_SETTLING, M_EFFORT, M_CHATTERING, M_MAX_ANGLE = range(9)
+N_METRICS = 9
+_METRICS = (
+    "rmse", "iae", "ise", "max_abs", "final_abs", "settling_time", "effort", "chattering", "max_angle_deg",
+)  # fmt: skip
 if tuple(METRIC_NAMES) != _METRICS:  # pragma: no cover - a layout change must be mirrored here
     raise ImportError("stviz.kernel's M_* constants no longer match stviz.analysis.METRIC_NAMES")
 
 # accumulator slots per axis
 _A_N, _A_T0, _A_T1, _A_SE2, _A_SAE, _A_MAX, _A_LAST, _A_SU2, _A_SDU, _A_UPREV, _A_OUT, _A_TSETTLE = range(12)
-_A_SIZE = 12
+_A_MAXANG = 12
+_A_SIZE = 13
 
 
 @_kjit
@@ -463,8 +466,10 @@ def _acc_reset(acc: NDArray[np.float64]) -> None:
 
 
 @_kjit_inline
-def _accumulate(acc: NDArray[np.float64], t: float, e: float, u: float, band: float, t_next: float) -> None:
-    """Add one control-rate sample (time t s, error e m, torque u N m) to one axis's sums.
+def _accumulate(
+    acc: NDArray[np.float64], t: float, e: float, u: float, angle: float, band: float, t_next: float
+) -> None:
+    """Add one control-rate sample (time t s, error e m, torque u N m, tilt angle rad) to one axis's sums.
 
     ``t_next`` is the time of the next sample: where |e| has been inside ``band``
     since, if this sample is the last one outside.
@@ -485,6 +490,9 @@ def _accumulate(acc: NDArray[np.float64], t: float, e: float, u: float, band: fl
     acc[_A_LAST] = ae
     acc[_A_SU2] += u * u
     acc[_A_UPREV] = u
+    aa = abs(angle)
+    if n == 0.0 or aa > acc[_A_MAXANG]:
+        acc[_A_MAXANG] = aa
     if ae > band:
         acc[_A_OUT] = 1.0
         acc[_A_TSETTLE] = t_next
@@ -516,6 +524,7 @@ def _finish(acc: NDArray[np.float64], out: NDArray[np.float64]) -> None:
         out[M_SETTLING] = acc[_A_TSETTLE]
     out[M_EFFORT] = acc[_A_SU2] * dt
     out[M_CHATTERING] = acc[_A_SDU] / span
+    out[M_MAX_ANGLE] = math.degrees(acc[_A_MAXANG])
 
 
 @_kjit
@@ -618,10 +627,22 @@ def _fly(
                 if with_metrics and row[C_T] >= start:
                     t_next = (k + 1) * period
                     _accumulate(
-                        acc[ln, 0], row[C_T], row[C_X] - row[C_XREF], row[C_TAUY], bands[v, 0], t_next
+                        acc[ln, 0],
+                        row[C_T],
+                        row[C_X] - row[C_XREF],
+                        row[C_TAUY],
+                        row[C_PITCH],
+                        bands[v, 0],
+                        t_next,
                     )
                     _accumulate(
-                        acc[ln, 1], row[C_T], row[C_Y] - row[C_YREF], row[C_TAUX], bands[v, 1], t_next
+                        acc[ln, 1],
+                        row[C_T],
+                        row[C_Y] - row[C_YREF],
+                        row[C_TAUX],
+                        row[C_ROLL],
+                        bands[v, 1],
+                        t_next,
                     )
                 if code != DIV_NONE:
                     steps_out[v] = j + 1

@@ -50,9 +50,9 @@ def compute_metrics(sim: Simulation, start: float = 0.0) -> dict[str, AxisMetric
     tr = sim.trace
     lengths = sim.reference.lengths
     out = {}
-    for i, (axis, torque) in enumerate((("x", "tau_y"), ("y", "tau_x"))):
+    for i, (axis, torque, angle) in enumerate((("x", "tau_y", "pitch"), ("y", "tau_x", "roll"))):
         err = tr[axis] - tr[f"{axis}_ref"]
-        out[axis] = axis_metrics(tr["t"], err, tr[torque], settle_band(lengths[i]), start)
+        out[axis] = axis_metrics(tr["t"], err, tr[torque], settle_band(lengths[i]), start, tr[angle])
     return out
 
 
@@ -150,6 +150,7 @@ HEADERS = {
     "settling_time": "settle s",
     "effort": "effort",
     "chattering": "chatter",
+    "max_angle_deg": "tilt deg",
 }
 
 
@@ -181,6 +182,7 @@ def format_table(results: list[RunResult], metrics_from: float) -> str:
             )
     lines.append(
         "effort = integral of tau^2 (N^2 m^2 s); chatter = total variation of tau per second (N m/s); "
+        "tilt = largest |pitch| (x) or |roll| (y); "
         "settle = time after which |e| stays within 2 % of the path length "
         "('in band': inside it from the window's start on)"
     )
