@@ -77,6 +77,27 @@ def observe(x: NDArray[np.float64], ref: RefSample, g: float) -> Observation:
 STATE_SLOTS = 4
 
 
+@dataclass(frozen=True)
+class Tunable:
+    """One gain an optimizer may move: a dotted preset key and its search bounds.
+
+    ``log``: search on a log scale (gains spanning decades). ``stviz tune`` gives
+    every controller the same optimizer, budget, cost and limits over its own list.
+    """
+
+    key: str
+    lo: float
+    hi: float
+    log: bool = True
+
+
+def axis_tunables(table: str, bounds: dict[str, tuple[float, float]]) -> tuple[Tunable, ...]:
+    """The same bounds on the x and y tables of ``table`` (``{field: (lo, hi)}``)."""
+    return tuple(
+        Tunable(f"{table}.{axis}.{k}", lo, hi) for axis in ("x", "y") for k, (lo, hi) in bounds.items()
+    )
+
+
 class Controller(ABC):
     """Base of all controllers: altitude and yaw loops, surface diagnostics.
 
@@ -87,6 +108,8 @@ class Controller(ABC):
     name: ClassVar[str]
     label: ClassVar[str]
     summary: ClassVar[str]
+    #: the gains ``stviz tune`` searches for this controller (altitude and yaw loops are shared: not tuned)
+    tunable: ClassVar[tuple[Tunable, ...]] = ()
 
     def __init__(self, gains: Gains, params: VehicleParams, period: float) -> None:
         self.params = params

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 from stviz.control import laws
-from stviz.control.base import Controller, Observation
+from stviz.control.base import Controller, Observation, Tunable, axis_tunables
 
 
 class PD(Controller):
@@ -21,6 +21,11 @@ class PD(Controller):
     name = "pd"
     label = "PD cascade (the paper's baseline, no integral)"
     summary = "the paper's kind of baseline: position PD -> tilt -> attitude PD, no integral action (its gains are unpublished)"
+    tunable = (
+        *axis_tunables("pd", {"kp": (0.05, 10.0), "kd": (0.05, 10.0)}),
+        Tunable("pd.attitude.kp", 5.0, 800.0),
+        Tunable("pd.attitude.kd", 1.0, 80.0),
+    )
 
     def horizontal(self, obs: Observation, thrust: float) -> tuple[float, float]:
         pd = self.gains.pd

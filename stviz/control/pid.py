@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 from stviz.control import laws
-from stviz.control.base import Controller, Observation
+from stviz.control.base import Controller, Observation, Tunable, axis_tunables
 
 
 class PID(Controller):
@@ -21,6 +21,12 @@ class PID(Controller):
     name = "pid"
     label = "PID cascade (PX4/ArduPilot kind)"
     summary = "position PID -> tilt -> attitude PID with anti-windup: the baseline practitioners fly"
+    tunable = (
+        *axis_tunables("pid", {"kp": (0.05, 10.0), "ki": (0.001, 5.0), "kd": (0.05, 10.0)}),
+        Tunable("pid.attitude.kp", 5.0, 800.0),
+        Tunable("pid.attitude.ki", 1.0, 5000.0),
+        Tunable("pid.attitude.kd", 1.0, 80.0),
+    )
 
     def reset(self) -> None:
         #: integral of the position error e1 (m s) and of the tilt error (rad s), per axis (x, y)

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from stviz.control import laws
-from stviz.control.base import Controller, Observation
+from stviz.control.base import Controller, Observation, axis_tunables
+from stviz.control.super_twisting import SURFACE_BOUNDS
 
 
 class _FirstOrderSMC(Controller):
@@ -27,6 +28,7 @@ class SMCSign(_FirstOrderSMC):
     label = "Sliding mode, sign(s)"
     summary = "first-order SMC with a discontinuous sign(s): robust, chatters"
     smooth = False
+    tunable = axis_tunables("super_twisting", SURFACE_BOUNDS) + axis_tunables("smc", {"gain": (1.0, 400.0)})
 
 
 class SMCTanh(_FirstOrderSMC):
@@ -34,3 +36,6 @@ class SMCTanh(_FirstOrderSMC):
     label = "Sliding mode, tanh(s/eps)"
     summary = "first-order SMC smoothed by tanh(s/eps) (refs [11, 12]): less chattering, a boundary layer"
     smooth = True
+    tunable = axis_tunables("super_twisting", SURFACE_BOUNDS) + axis_tunables(
+        "smc", {"gain": (1.0, 400.0), "eps": (0.01, 5.0)}
+    )

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 from stviz.control import laws
-from stviz.control.base import Controller, Observation
+from stviz.control.base import Controller, Observation, axis_tunables
+
+#: the sliding surface's search bounds, shared by every controller on it (super-twisting, smc-sign,
+#: smc-tanh). Every controller's bounds are its dashboard sliders' ranges (a log scale needs lo > 0).
+SURFACE_BOUNDS = {"k1": (0.05, 10.0), "k2": (0.1, 15.0), "k3": (0.1, 15.0)}
 
 
 class SuperTwisting(Controller):
@@ -16,6 +20,7 @@ class SuperTwisting(Controller):
     name = "super-twisting"
     label = "Super-twisting (2nd-order SMC)"
     summary = "the paper's controller: continuous, rejects matched disturbances exactly"
+    tunable = axis_tunables("super_twisting", {**SURFACE_BOUNDS, "g1": (0.5, 60.0), "g2": (0.5, 150.0)})
 
     def reset(self) -> None:
         #: w = -g2 * integral of sign(s) per axis, the controller's state
