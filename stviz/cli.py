@@ -1,7 +1,8 @@
 """Command line: ``stviz presets``, ``stviz run`` (and the commands of later issues).
 
-Exit status: 0 ok, 1 a run diverged (its outputs are still written), 2 bad input.
-Every user error is one line on stderr, never a traceback.
+Exit status: 0 ok, 1 a run diverged (its outputs are still written), 2 bad input,
+130 interrupted, 141 stdout closed early (``| head``). Every user error is one line on
+stderr, never a traceback, and is found before anything flies.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from stviz import __version__, bench, sweep
 from stviz.errors import UserError
@@ -142,31 +144,48 @@ def _port(text: str) -> int:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    from stviz.control import REGISTRY
+    from stviz.presets import load_preset
 
-    if args.controller is not None and args.controller not in REGISTRY:
-        raise UsageError(
-            f"--controller: unknown controller {args.controller!r}; expected one of {', '.join(REGISTRY)}"
-        )
+    if args.controller is not None:
+        _one_controller(args.controller, "serve")
+    if args.baud is not None and args.mavlink is None:
+        raise UsageError("--baud: sets the serial speed of the --mavlink link, so it needs --mavlink")
     for flag, path in (("--record", args.record), ("--record-csv", args.record_csv)):
         if path is not None:
             if args.mavlink is None:
                 raise UsageError(f"{flag}: records the mirrored vehicle, so it needs --mavlink")
+            if path.is_dir():
+                raise UsageError(f"{flag}: {path} is a folder; give a file name in it")
+            if path.parent.exists() and not path.parent.is_dir():
+                raise UsageError(f"{flag}: cannot write {path}: {path.parent} is a file, not a folder")
             if not path.parent.is_dir():
                 raise UsageError(f"{flag}: folder {path.parent} does not exist")
+    load_preset(args.preset)  # a bad preset is one line here, before the kernel compiles
     try:
         from stviz.app.dashboard import serve
     except ImportError as err:
         raise UserError(f"the dashboard needs viser: pip install viser ({err})") from None
+    from stviz.mavlink.link import LinkError
+
     link = publisher = None
     if args.mavlink is not None:
         from stviz.mavlink.link import MavlinkLink
 
-        link = MavlinkLink(args.mavlink, baud=args.baud, record_tlog=args.record, record_csv=args.record_csv)
+        try:
+            link = MavlinkLink(
+                args.mavlink, baud=args.baud, record_tlog=args.record, record_csv=args.record_csv
+            )
+        except LinkError as err:
+            raise UsageError(f"--mavlink: {err}") from None
     if args.mavlink_out is not None:
         from stviz.mavlink.publisher import SimPublisher
 
-        publisher = SimPublisher(args.mavlink_out)
+        _check_link_url(args.mavlink_out)
+        try:
+            publisher = SimPublisher(args.mavlink_out)
+        except LinkError as err:
+            raise UsageError(f"--mavlink-out: {err}") from None
+    _announce_compile()
     return serve(args.preset, args.host, args.port, args.controller, mavlink=link, publisher=publisher)
 
 
@@ -175,6 +194,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     from stviz.mavlink.logs import summarize
 
+    if Path(args.log).is_dir():
+        raise UsageError(f"{args.log}: is a folder, not a flight log (give a .tlog, .bin or .ulg file)")
     if args.summary:
         print(json.dumps(summarize(args.log), indent=2))
         return EXIT_OK
@@ -195,66 +216,212 @@ def cmd_presets(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from stviz.presets import load_preset
-    from stviz.results import controller_names, format_table, run_many, write_outputs
+    from stviz.results import format_table, run_many
 
     preset = load_preset(args.preset, args.overrides)
-    try:
-        names = controller_names(args.controller or preset.controller)
-    except ValueError as err:
-        raise UsageError(str(err)) from None
+    names = _controller_list(args.controller, preset.controller)
     if args.metrics_from >= preset.sim.duration:
         raise UsageError(
             f"--metrics-from: {args.metrics_from:g} s is not before the end of the run ({preset.sim.duration:g} s)"
         )
-    if args.out is not None and args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out: {args.out} exists and is not a directory")
     if args.realtime and args.mavlink_out is None:
         raise UsageError(
             "--realtime: flies at wall-clock speed for a MAVLink peer, so it needs --mavlink-out"
         )
     if args.mavlink_out is not None:
-        return _run_published(args, preset, names)
-    results = run_many(preset, names, args.metrics_from)
+        _check_link_url(args.mavlink_out)
+        if len(names) != 1:
+            raise UsageError("--mavlink-out: publishes one vehicle; give one --controller")
+    if args.out is not None:
+        check_out_dir(args.out)
+    if args.plot and args.out is None:
+        check_out_dir(Path("."), "--plot")  # figures go to the current folder
+    if args.mavlink_out is not None:
+        results = _fly_published(args, preset, names[0])
+    else:
+        _announce_compile()
+        results = run_many(preset, names, args.metrics_from)
     print(format_table(results, args.metrics_from))
     if args.out is not None:
-        write_outputs(results, args.out, combined=len(names) > 1 or args.controller == "all")
+        from stviz.results import write_outputs
+
+        try:
+            write_outputs(results, args.out, combined=len(names) > 1 or args.controller == "all")
+        except OSError as err:
+            raise UsageError(f"--out: cannot write in {args.out}: {err.strerror or err}") from None
         print(f"wrote {args.out}/")
     if args.plot:
         from stviz.plots import write_figures
 
-        written = write_figures(results, args.out or Path("."))
-        print(f"wrote {len(written)} figures under {args.out or Path('.')}/")
+        where = args.out or Path(".")
+        try:
+            written = write_figures(results, where)
+        except OSError as err:
+            raise UsageError(f"--plot: cannot write figures in {where}: {err.strerror or err}") from None
+        print(f"wrote {len(written)} figures under {where}/")
     for r in results:
         if r.sim.divergence is not None:
             print(f"stviz: {r.controller} {r.sim.divergence.describe()}", file=sys.stderr)
     return EXIT_DIVERGED if any(r.sim.divergence for r in results) else EXIT_OK
 
 
-def _run_published(args: argparse.Namespace, preset: object, names: list[str]) -> int:
-    """`stviz run --mavlink-out URL`: fly one controller and send it as a MAVLink vehicle."""
-    from stviz.mavlink.publisher import publish_run
+def _fly_published(args: argparse.Namespace, preset: Any, name: str) -> list[Any]:
+    """`stviz run --mavlink-out URL`: fly one controller, send it as a MAVLink vehicle, and report it.
 
-    if len(names) != 1:
-        raise UsageError("--mavlink-out: publishes one vehicle; give one --controller")
-    print(f"publishing {names[0]} on {args.mavlink_out} ({'real time' if args.realtime else 'as fast as possible'}); "
+    The published Simulation keeps no trace, so the table, --out and --plot come from the same
+    preset flown again headless: one seed, one stepper, so the same run bit for bit, which is
+    checked on the last published state.
+    """
+    import numpy as np
+
+    from stviz.mavlink.link import LinkError
+    from stviz.mavlink.publisher import SimPublisher, publish_run
+    from stviz.results import run_many
+
+    try:
+        pub = SimPublisher(args.mavlink_out)  # opened here, so a refused link is one line before flying
+    except LinkError as err:
+        raise UsageError(f"--mavlink-out: {err}") from None
+    last: list[Any] = [None]
+
+    def keep_last(t: float, x: Any) -> None:
+        last[0] = (t, x.copy())
+
+    _announce_compile()
+    print(f"publishing {name} on {args.mavlink_out} ({'real time' if args.realtime else 'as fast as possible'}); "
           "Ctrl-C stops", flush=True)  # fmt: skip
-    res = publish_run(preset, names[0], args.mavlink_out, realtime=args.realtime)
+    try:
+        res = publish_run(preset, name, realtime=args.realtime, publisher=pub, on_step=keep_last)
+    except LinkError as err:
+        raise UsageError(f"--mavlink-out: {err}") from None
+    finally:
+        pub.close()
     print(
         f"{res.status} after {res.sim_time_s:.2f} s simulated ({res.steps} steps, {res.wall_time_s:.1f} s wall)"
     )
-    return EXIT_DIVERGED if res.status == "diverged" else EXIT_OK
+    results = run_many(preset, [name], args.metrics_from)
+    sim = results[0].sim
+    if last[0] is not None and (sim.t != last[0][0] or not np.array_equal(sim.x, last[0][1], equal_nan=True)):
+        # a bug, not bad input: say so rather than write the trace of another flight
+        raise RuntimeError(f"the headless run ended at t = {sim.t:g} s apart from the published one")
+    return results
+
+
+def _controller_list(text: str | None, default: str) -> list[str]:
+    """``--controller`` of ``stviz run`` -> names; an empty list or an empty name is an error."""
+    from stviz.results import controller_names
+
+    if text is None:
+        return [default]
+    names = [n.strip() for n in text.split(",")]
+    if not any(names):
+        raise UsageError(f"--controller: {text!r} names no controller; {_CONTROLLER_HINT}")
+    if not all(names):
+        raise UsageError(f"--controller: {text!r} has an empty name in its list; {_CONTROLLER_HINT}")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise UsageError(f"--controller: {twice[0]} is given twice in {text!r}")
+    try:
+        return controller_names(",".join(names))
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
+_CONTROLLER_HINT = "give a name, a comma list such as pd,super-twisting, or all"
+
+
+def _one_controller(text: str, command: str) -> str:
+    """``--controller`` of ``stviz serve``/``sweep``: exactly one registered name."""
+    from stviz.control import REGISTRY
+
+    expected = f"expected one of {', '.join(REGISTRY)}"
+    if not text.replace(",", "").strip():
+        raise UsageError(f"--controller: {text!r} names no controller; {expected}")
+    if "," in text or text == "all":
+        what = {"serve": "starts with one controller (tick Compare mode in the page for more)"}
+        raise UsageError(
+            f"--controller: stviz {command} {what.get(command, 'flies one controller')}, got {text!r}; {expected}"
+        )
+    if text not in REGISTRY:
+        raise UsageError(f"--controller: unknown controller {text!r}; {expected}")
+    return text
+
+
+def _check_link_url(url: str) -> None:
+    """``--mavlink-out URL`` parsed before flying, its error naming the argument."""
+    from stviz.mavlink.link import LinkError, parse_url
+
+    if not url.strip():
+        raise UsageError("--mavlink-out: is empty; give a URL such as udpout:127.0.0.1:14550")
+    try:
+        parse_url(url)
+    except LinkError as err:
+        raise UsageError(f"--mavlink-out: {err}") from None
+
+
+def check_out_dir(path: Path, flag: str = "--out") -> None:
+    """Make sure ``path`` can be created and written to, before anything flies.
+
+    Folders made for the check are removed again, so a run that then stops (Ctrl-C, a
+    later error) leaves nothing behind; the writers make them for real.
+    """
+    import tempfile
+
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{flag}: {path} exists and is not a directory")
+    missing = []
+    here = path
+    while not here.exists() and here != here.parent:
+        missing.append(here)
+        here = here.parent
+    if not here.is_dir():
+        raise UsageError(f"{flag}: cannot create {path}: {here} is a file, not a directory")
+    made: list[Path] = []
+    try:
+        for d in reversed(missing):
+            try:
+                d.mkdir()
+            except OSError as err:
+                raise UsageError(f"{flag}: cannot create {path}: {err.strerror or err}") from None
+            made.append(d)
+        try:
+            with tempfile.TemporaryFile(dir=path):
+                pass
+        except OSError as err:
+            raise UsageError(f"{flag}: cannot write in {path}: {err.strerror or err}") from None
+    finally:
+        for d in reversed(made):
+            try:
+                d.rmdir()
+            except OSError:
+                pass
+
+
+def _announce_compile() -> None:
+    """Say the kernel compiles now, after the arguments are checked: a typo gets one line, not two."""
+    from stviz._jit import announce_compile
+
+    announce_compile()
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    _one_controller(args.controller, "sweep")
+    if args.out is not None:
+        check_out_dir(args.out)
+    return sweep.main(args)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    _announce_compile()
+    return bench.main(args)
 
 
 COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve, "replay": cmd_replay}
-COMMANDS |= {"sweep": sweep.main, "bench": bench.main}
+COMMANDS |= {"sweep": cmd_sweep, "bench": cmd_bench}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command in ("run", "serve", "sweep", "bench"):
-        from stviz._jit import announce_compile
-
-        announce_compile()
     try:
         return COMMANDS[args.command](args)
     except UserError as err:
@@ -263,6 +430,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("stviz: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # whoever read stdout has gone (`stviz presets | head -1`): stop quietly, as cat does
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so the exit flush is quiet too
+        return 128 + 13  # as if SIGPIPE had stopped it
 
 
 if __name__ == "__main__":

@@ -1353,6 +1353,7 @@ def _float_arg(text: str, name: str) -> float:
 def main(args: argparse.Namespace) -> int:
     """``stviz sweep``: 0 with a best cell, 1 if every cell diverged (outputs still written)."""
     from stviz import kernel as K
+    from stviz._jit import announce_compile
     from stviz.presets import load_preset
 
     seeds = _int_arg(args.seeds, "--seeds", 1, MAX_SEEDS)
@@ -1380,10 +1381,16 @@ def main(args: argparse.Namespace) -> int:
 
     client = connect(args.dask) if args.dask else None
     bar = _ProgressBar()
+
+    def progress(done: int, total: int) -> None:
+        if done == 0:  # run_sweep has checked everything and starts flying: a typo got one line, not two
+            announce_compile()
+        bar(done, total)
+
     try:
         result = run_sweep(
             preset, grid, seeds, args.controller, args.axis, args.metric, metrics_from,
-            client=client, progress=bar, source=args.preset, base_overrides=list(args.overrides),
+            client=client, progress=progress, source=args.preset, base_overrides=list(args.overrides),
         )  # fmt: skip
     finally:
         bar.close()
@@ -1437,10 +1444,13 @@ def main(args: argparse.Namespace) -> int:
         print(f"reproduce{more}:")
         print(f"  {best.command}")
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        result.to_csv(args.out / "sweep.csv")
-        result.heatmap(args.out / "heatmap.png")
-        result.to_json(args.out / "sweep.json")
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+            result.to_csv(args.out / "sweep.csv")
+            result.to_json(args.out / "sweep.json")
+            result.heatmap(args.out / "heatmap.png")  # last: without matplotlib the numbers are kept
+        except OSError as err:
+            raise SweepError(f"--out: cannot write in {args.out}: {err.strerror or err}") from None
         print(f"wrote {args.out}/ (sweep.csv, heatmap.png, sweep.json)")
     else:
         print("add --out DIR to write sweep.csv, heatmap.png and sweep.json")
