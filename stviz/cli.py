@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from stviz import __version__, bench, sweep
+from stviz import __version__, bench, sweep, tune_cli
 from stviz.errors import UserError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE = 0, 1, 2
@@ -120,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
         sub.add_parser("sweep", help="fly a grid of gains x wind seeds through the batch kernel")
     )
     bench.add_arguments(sub.add_parser("bench", help="time the compiled kernel on this machine"))
+    tune_cli.add_arguments(
+        sub.add_parser("tune", help="tune controllers fairly: one optimizer, budget, cost and limits for all")
+    )
     return p
 
 
@@ -417,7 +420,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve, "replay": cmd_replay}
-COMMANDS |= {"sweep": cmd_sweep, "bench": cmd_bench}
+COMMANDS |= {"sweep": cmd_sweep, "bench": cmd_bench, "tune": tune_cli.main}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

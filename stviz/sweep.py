@@ -90,6 +90,7 @@ METRIC_UNITS = {
     "settling_time": "s",
     "effort": "N^2 m^2 s",
     "chattering": "N m/s",
+    "max_angle_deg": "deg",
 }
 
 # one kernel call at a time per process: each already uses every core (numba prange), and
