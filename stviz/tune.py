@@ -387,15 +387,7 @@ def tune_controller(
         atol=0.0,
     )
     gains = {t.key: float(v) for t, v in zip(tun, best["values"], strict=True)}
-    changes: dict[str, Any] = {}
-    for axis in ("x", "y"):
-        if (
-            any(k.startswith(f"super_twisting.{axis}.") for k in gains)
-            and getattr(preset.super_twisting, axis).L is not None
-        ):
-            changes[f"super_twisting.{axis}.L"] = None  # typed-in g1, g2 from now on
-    changes |= gains
-    tuned = with_fields(preset, changes, source=f"stviz tune ({controller})", check_hurwitz=False)
+    tuned = with_tuned_gains(preset, gains, f"stviz tune ({controller})")
     tuned = dataclasses.replace(
         tuned,
         name=f"{preset.name}-tuned-{controller}",
@@ -403,6 +395,17 @@ def tune_controller(
         controller=controller,
     )
     return TuneResult(controller, before, best["eval"], gains, tuned, flyer.flights, generations)
+
+
+def with_tuned_gains(preset: Preset, gains: dict[str, float], source: str = "stviz tune") -> Preset:
+    """``preset`` with tuned ``gains`` (dotted key -> value); an axis derived from L gets typed-in g1, g2."""
+    changes: dict[str, Any] = {}
+    for axis in ("x", "y"):
+        tuned_axis = any(k.startswith(f"super_twisting.{axis}.") for k in gains)
+        if tuned_axis and getattr(preset.super_twisting, axis).L is not None:
+            changes[f"super_twisting.{axis}.L"] = None  # typed-in g1, g2 from now on
+    changes |= gains
+    return with_fields(preset, changes, source=source, check_hurwitz=False)
 
 
 def tune(
@@ -481,4 +484,5 @@ __all__ = [
     "population_plan",
     "tune",
     "tune_controller",
+    "with_tuned_gains",
 ]

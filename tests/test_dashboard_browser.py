@@ -136,13 +136,16 @@ def test_two_viewers_see_the_same_run(page, dash, browser):
     other.close()
 
 
-def test_compare_mode_flies_two_vehicles(page, dash):
+def test_compare_mode_flies_the_paper_pd_the_pid_and_super_twisting(page, dash):
     page.get_by_label("Compare mode", exact=True).check()
-    wait_for(lambda: [f.name for f in dash.loop.flights] == ["pd", "super-twisting"], 120, "two flights")
-    wait_for(lambda: set(dash._vehicles) == {"pd", "super-twisting"}, 120, "two vehicles in the scene")
-    assert dash.server.scene._handle_from_node_name.get("/vehicles/pd") is not None
+    three = ["pd", "super-twisting", "pid"]
+    wait_for(lambda: [f.name for f in dash.loop.flights] == three, 120, "three flights")
+    wait_for(lambda: set(dash._vehicles) == set(three), 120, "three vehicles in the scene")
+    assert dash.server.scene._handle_from_node_name.get("/vehicles/pid") is not None
     wait_for(lambda: flight(dash).t > 6.0, 120, "the comparison to fly a while")
-    wait_for(lambda: "super-twisting | x" in dash.analysis_md.content, 120, "metrics for both")
+    wait_for(
+        lambda: all(f"| {n} | x" in dash.analysis_md.content for n in three), 120, "metrics for every one"
+    )
     page.get_by_text("tracking error e_x (m)").first.scroll_into_view_if_needed()
     time.sleep(1.0)
     page.screenshot(path=str(SCREENSHOTS / "compare.png"))

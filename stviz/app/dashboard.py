@@ -298,7 +298,9 @@ class Dashboard:
     def _build_gui(self) -> None:
         gui = self.server.gui
         p = self.loop.preset
-        gui.add_markdown("**stviz**: super-twisting vs PD quadrotor tracking (the paper's cubic path).")
+        gui.add_markdown(
+            "**stviz**: super-twisting vs the paper's PD and the PID practitioners fly, on the paper's cubic path."
+        )
         self.status_md = gui.add_markdown("starting…")
         self.notice_md = gui.add_markdown("")
 
@@ -345,7 +347,7 @@ class Dashboard:
                 "Compare mode", False, hint="fly the ticked controllers together"
             )
             self.compare_pick = {
-                n: gui.add_checkbox(n, n in ("pd", "super-twisting"), hint=REGISTRY[n].summary)
+                n: gui.add_checkbox(n, n in ("pd", "pid", "super-twisting"), hint=REGISTRY[n].summary)
                 for n in REGISTRY
             }
             for h in (self.compare_cb, *self.compare_pick.values()):
@@ -408,6 +410,11 @@ class Dashboard:
             self.load_preset,
             self._on_notice,
         )
+        from stviz.app.envelope_panel import EnvelopePanel
+        from stviz.app.tune_panel import TunePanel
+
+        self.tune_panel = TunePanel(self.server, lambda: self.loop.preset, self.load_preset, self._on_notice)
+        self.envelope_panel = EnvelopePanel(self.server, lambda: self.loop.preset, self._on_notice)
         with gui.add_folder("Export"):
             gui.add_button("Download preset (.toml)", icon=viser.Icon.DOWNLOAD,
                            hint="current settings as a preset: stviz run --preset FILE reproduces it").on_click(self._export_preset)  # fmt: skip

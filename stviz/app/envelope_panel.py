@@ -1,0 +1,145 @@
+"""The dashboard's envelope panel: several controllers over a disturbance grid, and who wins each cell.
+
+The computation is ``stviz.envelope.run_envelope`` (what ``stviz sweep`` does
+with several controllers), run in a background thread on the current preset's
+gains; the heat maps say whose gains they are.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+
+from stviz.control import REGISTRY
+from stviz.errors import UserError
+from stviz.presets import Preset
+
+#: disturbance keys the grid may vary (labels -> dotted preset keys)
+KEYS = {
+    "matched amplitude (N m)": "matched.amplitude",
+    "matched frequency (rad/s)": "matched.frequency",
+    "matched bias (N m)": "matched.bias",
+    "wind speed L (m/s)": "wind.speed",
+}
+
+
+class EnvelopePanel:
+    """Two disturbance ranges and the controllers in; per-controller heat maps and the winner map out."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        preset: Callable[[], Preset],
+        notify: Callable[[str, str], None],
+    ) -> None:
+        self.server, self._preset, self._notify = server, preset, notify
+        self.result: Any = None
+        self._busy = threading.Lock()
+        gui = server.gui
+        self.folder = gui.add_folder("Disturbance envelope", expand_by_default=False)
+        labels = list(KEYS)
+        with self.folder:
+            gui.add_markdown(
+                "Where each controller wins: the ticked controllers fly the same grid of disturbances on the "
+                "same wind seeds, **with the current gains** (tune them fairly first to compare fairly). "
+                "× marks a cell where a controller diverged."
+            )
+            self.pick = {
+                n: gui.add_checkbox(f"fly {n}", n in ("pd", "pid", "super-twisting")) for n in REGISTRY
+            }
+            self.k1 = gui.add_dropdown("Disturbance 1", labels, initial_value=labels[0])
+            self.r1 = gui.add_vector3(
+                "from, to, n  ", (0.0, 0.2, 9.0), step=0.01, hint="linspace(from, to, n)"
+            )
+            self.k2 = gui.add_dropdown("Disturbance 2", labels, initial_value=labels[1])
+            self.r2 = gui.add_vector3(
+                "from, to, n   ", (0.05, 1.0, 8.0), step=0.01, hint="linspace(from, to, n)"
+            )
+            self.seeds = gui.add_number(
+                "Envelope seeds", 1, min=1, max=20, step=1, hint="wind seeds per cell"
+            )
+            self.from_s = gui.add_number("Envelope metrics from (s)", 20.0, min=0.0, max=1e4, step=1.0)
+            self.button = gui.add_button("Run envelope", hint="stviz sweep with several controllers")
+            self.button.on_click(lambda e: self._start())
+            self.progress = gui.add_progress_bar(0.0, visible=False)
+            self.summary_md = gui.add_markdown("")
+            self.image = gui.add_image(
+                np.full((4, 4, 3), 255, dtype=np.uint8), label="envelope", visible=False
+            )
+
+    def _grid(self) -> dict[str, np.ndarray]:
+        grid = {}
+        for key_h, range_h in ((self.k1, self.r1), (self.k2, self.r2)):
+            a, b, n = range_h.value
+            if not (float(n).is_integer() and 1 <= n <= 30):
+                raise UserError(f"envelope {key_h.value}: n must be a whole number from 1 to 30, got {n:g}")
+            key = KEYS[key_h.value]
+            if key in grid:
+                raise UserError("envelope: choose two different disturbances")
+            grid[key] = np.linspace(a, b, int(n))
+        return grid
+
+    def _start(self) -> None:
+        if not self._busy.acquire(blocking=False):
+            self._notify("warning", "an envelope is already running")
+            return
+        threading.Thread(target=self._run, daemon=True, name="stviz-envelope").start()
+
+    def run_now(self) -> Any:
+        """Run with the panel's settings in this thread (the button runs it in another)."""
+        with self._busy:
+            return self._envelope()
+
+    def _run(self) -> None:
+        try:
+            self._envelope()
+        finally:
+            self._busy.release()
+
+    def _envelope(self) -> Any:
+        from stviz.envelope import run_envelope
+
+        try:
+            grid = self._grid()
+            names = [n for n, h in self.pick.items() if h.value]
+            self.button.disabled = True
+            self.progress.visible = True
+            self.progress.value = 0.0
+
+            def progress(done: int, total: int) -> None:
+                self.progress.value = 100.0 * done / max(total, 1)
+
+            result = run_envelope(
+                self._preset(), grid, names, seeds=int(self.seeds.value),
+                metrics_from=float(self.from_s.value), progress=progress,
+            )  # fmt: skip
+        except UserError as err:
+            self._notify("error", f"envelope: {err}")
+            return None
+        finally:
+            self.button.disabled = False
+            self.progress.visible = False
+        self.show(result)
+        return result
+
+    def show(self, result: Any) -> None:
+        self.result = result
+        with tempfile.TemporaryDirectory() as d:
+            png = result.heatmap(Path(d) / "envelope.png")
+            from PIL import Image
+
+            self.image.image = np.asarray(Image.open(png).convert("RGB"))
+        self.image.visible = True
+        s = result.summary()
+        rows = ["| controller | wins | diverged cells | median RMSE m |", "|---|---|---|---|"]
+        for c in result.controllers:
+            p = s["per_controller"][c]
+            med = "—" if p["median"] is None else f"{p['median']:.4g}"
+            rows.append(f"| {c} | {s['wins'][c]} | {p['diverged_cells']} | {med} |")
+        self.summary_md.content = f"{s['cells']} cells, gains of preset `{s['preset']}`\n\n" + "\n".join(rows)
