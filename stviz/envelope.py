@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stviz.errors import MissingDependency
-from stviz.presets import Preset
+from stviz.presets import Preset, load_preset
 from stviz.sweep import METRIC_UNITS, SweepError, SweepResult, run_sweep
 
 #: colours of the controllers in the winner map, by registry name
@@ -253,14 +253,25 @@ def run_envelope(
     metrics_from: float = 20.0,
     client: Any = None,
     progress: Callable[[int, int], None] | None = None,
+    gains_from: Mapping[str, Preset] | None = None,
     **sweep_options: Any,
 ) -> EnvelopeResult:
-    """Fly ``grid`` (one or two dimensions) for each of ``controllers`` on the same seeds; see the module docstring."""
+    """Fly ``grid`` (one or two dimensions) for each of ``controllers`` on the same seeds; see the module docstring.
+
+    ``gains_from``: controller -> a preset whose gains it flies instead of ``preset``'s (e.g.
+    what ``stviz tune`` wrote); everything else (vehicle, path, disturbances, seeds) is ``preset``'s.
+    """
     names = list(controllers)
     if len(names) < 2:
         raise SweepError("--controller: an envelope compares at least two controllers")
     if len(set(names)) != len(names):
         raise SweepError("--controller: a controller is named twice")
+    base = load_preset(preset) if isinstance(preset, str) else preset
+    flown = {name: base for name in names}
+    for name, other in (gains_from or {}).items():
+        if name not in flown:
+            raise SweepError(f"--tuned: gains for {name}, which the envelope does not fly")
+        flown[name] = base.with_gains(other.gains)
     sweeps: dict[str, SweepResult] = {}
     for i, name in enumerate(names):
 
@@ -269,7 +280,7 @@ def run_envelope(
                 progress(i * total + done, total * len(names))
 
         sweeps[name] = run_sweep(
-            preset, grid, seeds, name, "both", metric, metrics_from, client, one, **sweep_options
+            flown[name], grid, seeds, name, "both", metric, metrics_from, client, one, **sweep_options
         )
     return EnvelopeResult(names, sweeps)
 
