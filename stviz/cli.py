@@ -408,7 +408,8 @@ def _announce_compile() -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    _one_controller(args.controller, "sweep")
+    names = _controller_list(args.controller, "super-twisting")  # several: the disturbance envelope
+    args.controller = ",".join(names)
     if args.out is not None:
         check_out_dir(args.out)
     return sweep.main(args)

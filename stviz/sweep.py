@@ -1279,8 +1279,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--axis", default="both", metavar="x|y|both",
                         help="axes the short keys set and the metric is averaged over (default: both)")  # fmt: skip
-    parser.add_argument("--controller", default="super-twisting", metavar="NAME",
-                        help="controller flown: pd, super-twisting, smc-sign or smc-tanh (default: super-twisting)")  # fmt: skip
+    parser.add_argument("--controller", default="super-twisting", metavar="NAME|NAMES|all",
+                        help="controller flown: pd, pid, super-twisting, smc-sign or smc-tanh (default: super-twisting); "
+                        "a comma list or all flies each on the same grid and seeds: the envelope of who wins where")  # fmt: skip
+    parser.add_argument("--tuned", type=Path, default=None, metavar="DIR",
+                        help="with several controllers: each flies the gains of DIR/NAME.toml where there is "
+                        "one (what stviz tune --out wrote), on --preset's vehicle, path and disturbances")  # fmt: skip
     parser.add_argument("--seeds", default="1", metavar="K",
                         help="wind seeds per cell: the preset's seed, seed + 1, ... (default: 1)")  # fmt: skip
     parser.add_argument("--metric", default="rmse", metavar="NAME",
@@ -1365,9 +1369,17 @@ def main(args: argparse.Namespace) -> int:
         raise SweepError(
             f"--metric: unknown metric {args.metric!r}; expected one of {', '.join(METRIC_NAMES)}"
         )
-    if args.controller not in K.CONTROLLERS:
+    names = (
+        [n.strip() for n in args.controller.split(",")] if args.controller != "all" else list(K.CONTROLLERS)
+    )
+    for name in names:
+        if name not in K.CONTROLLERS:
+            raise SweepError(
+                f"--controller: unknown controller {name!r}; expected all or one of {', '.join(K.CONTROLLERS)}"
+            )
+    if args.tuned is not None and len(names) < 2:
         raise SweepError(
-            f"--controller: unknown controller {args.controller!r}; expected one of {', '.join(K.CONTROLLERS)}"
+            "--tuned: gives tuned gains to an envelope of several controllers (--controller a,b)"
         )
     grid: dict[str, NDArray[np.float64]] = {}
     for text in args.grid:
@@ -1379,6 +1391,8 @@ def main(args: argparse.Namespace) -> int:
         raise SweepError(f"--out: {args.out} exists and is not a directory")
     preset = load_preset(args.preset, list(args.overrides))
     dims = _dims(preset, grid, args.axis)  # check the grid before connecting anywhere
+    if len(names) > 1:
+        return _envelope_main(args, preset, grid, names, seeds, metrics_from)
 
     client = connect(args.dask) if args.dask else None
     bar = _ProgressBar()
@@ -1456,6 +1470,65 @@ def main(args: argparse.Namespace) -> int:
     else:
         print("add --out DIR to write sweep.csv, heatmap.png and sweep.json")
     return status
+
+
+def _envelope_main(
+    args: argparse.Namespace,
+    preset: Preset,
+    grid: dict[str, NDArray[np.float64]],
+    names: list[str],
+    seeds: int,
+    metrics_from: float,
+) -> int:
+    """``stviz sweep`` with several controllers: the disturbance envelope (``stviz.envelope``)."""
+    from stviz._jit import announce_compile
+    from stviz.envelope import run_envelope
+    from stviz.presets import load_preset
+
+    if args.axis != "both":
+        raise SweepError("--axis: an envelope scores both axes; leave --axis out")
+    gains_from: dict[str, Preset] = {}
+    if args.tuned is not None:
+        if not args.tuned.is_dir():
+            raise SweepError(f"--tuned: {args.tuned} is not a folder (give the --out DIR of stviz tune)")
+        for name in names:
+            f = args.tuned / f"{name}.toml"
+            if f.is_file():
+                gains_from[name] = load_preset(str(f))
+        if not gains_from:
+            raise SweepError(f"--tuned: {args.tuned} holds none of {', '.join(n + '.toml' for n in names)}")
+    client = connect(args.dask) if args.dask else None
+    bar = _ProgressBar()
+
+    def progress(done: int, total: int) -> None:
+        if done == 0:
+            announce_compile()
+        bar(done, total)
+
+    try:
+        env = run_envelope(
+            preset, grid, names, seeds, args.metric, metrics_from, client, progress, gains_from,
+            source=args.preset, base_overrides=list(args.overrides),
+        )  # fmt: skip
+    finally:
+        bar.close()
+        if client is not None:
+            client.close()
+    tuned = f"; tuned gains for {', '.join(gains_from)} from {args.tuned}" if gains_from else ""
+    print(env.format())
+    print(f"gains: {preset.name}'s{tuned}")
+    if args.out is not None:
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+            env.to_csv(args.out / "envelope.csv")
+            env.to_json(args.out / "envelope.json")
+            env.heatmap(args.out / "envelope.png")  # last: without matplotlib the numbers are kept
+        except OSError as err:
+            raise SweepError(f"--out: cannot write in {args.out}: {err.strerror or err}") from None
+        print(f"wrote {args.out}/ (envelope.csv, envelope.png, envelope.json)")
+    else:
+        print("add --out DIR to write envelope.csv, envelope.png and envelope.json")
+    return 0
 
 
 def _fmt(v: float) -> str:

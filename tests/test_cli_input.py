@@ -101,10 +101,16 @@ def test_run_controller_given_twice_names_it() -> None:
 
 
 @pytest.mark.parametrize("given", ["", ",", "pd,,", "pd,super-twisting", "all"])
-@pytest.mark.parametrize("command", ["sweep", "serve"])
-def test_sweep_and_serve_take_one_controller(command: str, given: str) -> None:
-    extra = ["--grid", "g1=10:20:2"] if command == "sweep" else ["--port", "1"]  # never gets to bind
-    res = run_cli(command, *extra, "--controller", given, timeout=60)
+def test_serve_takes_one_controller(given: str) -> None:
+    res = run_cli("serve", "--port", "1", "--controller", given, timeout=60)  # never gets to bind
+    assert_one_line_error(res, "--controller")
+    assert res.stdout == ""
+
+
+@pytest.mark.parametrize("given", ["", ",", "pd,,", "pd,pd", "pd,lqr"])
+def test_sweep_controller_list_must_name_each_once(given: str) -> None:
+    # several controllers make an envelope (tests/test_envelope.py); an empty or repeated name is an error
+    res = run_cli("sweep", "--grid", "matched.amplitude=0:0.1:2", "--controller", given, timeout=60)
     assert_one_line_error(res, "--controller")
     assert res.stdout == ""
 

@@ -71,3 +71,25 @@ def test_an_envelope_needs_two_different_controllers(paper_sim):
         run_envelope(paper_sim, {"matched.amplitude": AMPLITUDES}, ["pid"])
     with pytest.raises(SweepError, match="--controller"):
         run_envelope(paper_sim, {"matched.amplitude": AMPLITUDES}, ["pid", "pid"])
+
+
+def test_cli_envelope_with_tuned_gains(tmp_path):
+    from .conftest import run_cli
+
+    tuned = tmp_path / "tuned"
+    r = run_cli("tune", "--controller", "pd,super-twisting", "--budget", "60", "--out", str(tuned))
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "env"
+    r = run_cli(
+        "sweep", "--preset", "paper-sim", "--controller", "pd,pid,super-twisting",
+        "--grid", "matched.amplitude=0.05:0.2:3", "--tuned", str(tuned), "--out", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "tuned gains for pd, super-twisting" in r.stdout and "wins" in r.stdout
+    s = json.loads((out / "envelope.json").read_text())
+    assert s["controllers"] == ["pd", "pid", "super-twisting"] and sum(s["wins"].values()) == 3
+    assert (out / "envelope.png").stat().st_size > 10_000 and (out / "envelope.csv").is_file()
+    bad = run_cli(
+        "sweep", "--controller", "pd,pid", "--grid", "matched.amplitude=0:0.1:2", "--tuned", str(out)
+    )
+    assert bad.returncode == 2 and "--tuned" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
