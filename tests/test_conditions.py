@@ -42,6 +42,13 @@ def test_necessary_condition_is_g2_above_l2(paper_sim):
     assert not by_name(axis_report(weak, "x"), "g2 > ℓ2 (preset)").holds
 
 
+def test_kappa_is_gravity_over_the_inertia_of_the_axis_tilt():
+    # x tilts in pitch (I_yy), y in roll (I_xx): with I_yy = 2 I_xx, x's l2 is half y's
+    p = load_preset("paper-sim", ["vehicle.inertia=[0.0121, 0.0242, 0.0223]"])
+    assert preset_l2(p, "x") == pytest.approx(9.81 / 0.0242 * 0.05 * 0.2, rel=1e-12)
+    assert preset_l2(p, "y") == pytest.approx(9.81 / 0.0121 * 0.05 * 0.2, rel=1e-12)
+
+
 def test_levant_condition_by_hand(paper_sim):
     # g1^2 >= 4 l2 (g2 + l2) / (g2 - l2): l2 = 8.107, g2 = 12.75: 4 * 8.107 * 20.857 / 4.643 = 145.7,
     # sqrt = 12.07 < g1 = 15.37: holds; g1 = 12.0 fails
