@@ -12,6 +12,7 @@ import math
 import pytest
 
 from stviz import bench
+from stviz.control import REGISTRY
 
 
 @pytest.mark.benchmark
@@ -34,7 +35,7 @@ def test_bench_json_has_every_figure_and_prints_them(capsys):
         "run_batch_s",
     }  # a fresh process
     assert result["realtime_factor"] == pytest.approx(35.0 / (result["single_run_ms"] / 1e3))
-    assert set(result["single_run_ms_by_controller"]) == {"pd", "super-twisting", "smc-sign", "smc-tanh"}
+    assert set(result["single_run_ms_by_controller"]) == set(REGISTRY)
     assert result["single_run_ms"] == max(result["single_run_ms_by_controller"].values())
     assert result["batch_vehicles"] == 1000 and result["batch_diverged"] == 0
     assert 0 < result["batch_end_to_end_vehicle_seconds_per_s"] <= result["batch_vehicle_seconds_per_s"]
