@@ -27,13 +27,13 @@ from stviz.errors import MissingDependency
 from stviz.presets import Preset, load_preset
 from stviz.sweep import METRIC_UNITS, SweepError, SweepResult, run_sweep
 
-#: colours of the controllers in the winner map, by registry name
+#: colours of the controllers in the winner map, by registry name: the dashboard's (stviz.app.scene.COLORS)
 COLOURS = {
-    "pd": "#1f77b4",
-    "super-twisting": "#d62728",
-    "smc-sign": "#9467bd",
-    "smc-tanh": "#8c564b",
-    "pid": "#2ca02c",
+    "pd": "#d62728",
+    "super-twisting": "#1f77b4",
+    "smc-sign": "#ff7f0e",
+    "smc-tanh": "#2ca02c",
+    "pid": "#9467bd",
 }
 NOBODY = -1
 

@@ -93,3 +93,12 @@ def test_cli_envelope_with_tuned_gains(tmp_path):
         "sweep", "--controller", "pd,pid", "--grid", "matched.amplitude=0:0.1:2", "--tuned", str(out)
     )
     assert bad.returncode == 2 and "--tuned" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_every_controller_has_its_dashboard_colour_in_the_winner_map():
+    from stviz.app.scene import COLORS, hex_color
+    from stviz.control import REGISTRY
+    from stviz.envelope import COLOURS
+
+    assert set(COLORS) == set(REGISTRY) == set(COLOURS)
+    assert all(hex_color(COLORS[n]).lower() == COLOURS[n] for n in REGISTRY)

@@ -17,6 +17,7 @@ COLORS: dict[str, tuple[int, int, int]] = {
     "super-twisting": (31, 119, 180),
     "smc-sign": (255, 127, 14),
     "smc-tanh": (44, 160, 44),
+    "pid": (148, 103, 189),
 }
 REFERENCE_COLOR = (30, 30, 30)
 GHOST_COLOR = (150, 190, 235)
