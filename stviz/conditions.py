@@ -205,7 +205,17 @@ def axis_report(
 
 
 def st_surface(preset: Preset) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]]]:
-    """Fly super-twisting on ``preset`` in the compiled loop: (t, {"x": s_x, "y": s_y})."""
+    """Fly super-twisting on ``preset`` in the compiled loop: (t, {"x": s_x, "y": s_y}).
+
+    A preset with timed events flies through ``stviz.sim.Simulation``, which applies them
+    (the whole-run loop cannot).
+    """
+    if preset.events:
+        from stviz.sim import Simulation
+
+        sim = Simulation(preset, "super-twisting")
+        sim.run()
+        return sim.trace["t"], {"x": sim.trace["s_x"], "y": sim.trace["s_y"]}
     from stviz.kernel import run_preset
 
     run = run_preset(preset, "super-twisting")

@@ -72,6 +72,7 @@ from stviz.control.laws import (
     yaw_torque,
 )
 from stviz.disturbance import DisturbanceSeries, matched_torque, sample_times, wind_draws
+from stviz.errors import UserError
 from stviz.model import (
     B_F,
     B_P,
@@ -1014,6 +1015,7 @@ def batch_from_preset(
     ``DisturbanceSeries.generate`` draw of the preset's wind, shared by every
     vehicle with that seed whatever its controller or gains (one seed, one wind).
     """
+    refuse_events(preset, "a batch")
     if isinstance(controllers, str):
         names = list(CONTROLLERS) if controllers == "all" else [controllers]
     else:
@@ -1095,8 +1097,22 @@ class KernelRun:
         return self.trace[:, KERNEL_COLUMNS.index(column)]
 
 
+def refuse_events(preset: Any, what: str) -> None:
+    """Refuse a preset with timed events (``[[events]]``) where ``what`` flies whole runs in one call.
+
+    Such a call cannot stop at an event's control step, so it would fly the preset's
+    start as if nothing changed; ``stviz.sim.Simulation`` (``stviz run``) applies them.
+    """
+    if getattr(preset, "events", ()):
+        raise UserError(
+            f"preset {preset.name}: {what} cannot apply its {len(preset.events)} timed event(s) ([[events]]): "
+            "it flies each run whole in the compiled loop; fly it with stviz run, or remove the events"
+        )
+
+
 def run_preset(preset: Any, controller: str, series: DisturbanceSeries | None = None) -> KernelRun:
     """Fly ``controller`` on ``preset`` in the compiled loop: what ``Simulation(preset, controller).run()`` does."""
+    refuse_events(preset, "a whole run in the compiled loop")
     s = preset.sim
     period = s.control_period
     substeps = max(1, int(round(period / s.dt)))  # as Simulation
@@ -1141,6 +1157,7 @@ __all__ = [
     "controller_id",
     "pack_gains",
     "pack_reference",
+    "refuse_events",
     "run_batch",
     "run_preset",
     "simulate",

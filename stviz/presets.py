@@ -35,7 +35,7 @@ from stviz.control.gains import (
 )
 from stviz.disturbance import DisturbanceSeries, MatchedSpec, WindSpec
 from stviz.errors import UserError
-from stviz.fields import meta, param
+from stviz.fields import Bounds, meta, param
 from stviz.model import VehicleParams, initial_state
 from stviz.reference import CubicReference
 
@@ -92,6 +92,41 @@ class ReferenceSettings:
         return {"lengths", "final_time"} if self.a2 is not None else set()
 
 
+#: tables whose fields may change during a run (a timed event, a dashboard control): the gains,
+#: taken by the running controller at its next step, and the disturbances, drawn anew from the
+#: same seed (``wind.speed`` rescales the same realisation). Anything else (timing, vehicle,
+#: initial state, reference) defines the run itself and changes only by starting a new one.
+LIVE_TABLES = ("super_twisting", "smc", "pd", "pid", "altitude", "yaw", "wind", "matched")
+#: the keys of one ``[[events]]`` entry
+EVENT_KEYS = ("t", "key", "value")
+
+
+def live_key(key: str) -> bool:
+    """Whether the dotted preset ``key`` may change during a run: a gain, a disturbance field, the controller."""
+    table, dot, _ = key.partition(".")
+    return key == "controller" or (bool(dot) and table in LIVE_TABLES)
+
+
+@dataclass(frozen=True)
+class Event:
+    """A change during the run: from time ``t`` (s) on, the field ``key`` (a dotted preset key,
+    as ``--set`` takes it) has ``value``.
+
+    The change applies at a control step: before step k = round(t / sim.control_period), the
+    one that samples the state at k T, so the control computed at k T is the first to use it
+    (what the dashboard does with a change made while step k is the next to fly). Events at
+    the same step apply in the order they are written.
+    """
+
+    t: float  #: s
+    key: str
+    value: bool | int | float | str
+
+    def step(self, control_period: float) -> int:
+        """The control step k before which this event applies."""
+        return round(self.t / control_period)
+
+
 @dataclass(frozen=True)
 class Preset:
     """Everything one run needs. Tables mirror the TOML file's."""
@@ -116,6 +151,8 @@ class Preset:
     pid: PIDGains = field(default_factory=PIDGains)
     wind: WindSpec = field(default_factory=WindSpec)
     matched: MatchedSpec = field(default_factory=MatchedSpec)
+    #: changes during the run (``[[events]]``), applied by ``stviz.sim.Simulation`` at their steps
+    events: tuple[Event, ...] = ()
 
     @property
     def gains(self) -> Gains:
@@ -309,12 +346,73 @@ def preset_from_dict(table: dict[str, Any], source: str, check_hurwitz: bool = T
     ``check_hurwitz=False`` lets the dashboard fly unstable surface gains on
     purpose (to show divergence); files and the command line always check.
     """
+    settings = {k: v for k, v in table.items() if k != "events"}
     try:
-        preset = _build(Preset, table, "")
-        _cross_checks(preset, table, check_hurwitz)
+        preset = _build(Preset, settings, "")
+        _cross_checks(preset, settings, check_hurwitz)
+        if "events" in table:
+            events = _events(preset, table["events"], check_hurwitz)
+            preset = dataclasses.replace(preset, events=events)
     except PresetError as err:
         raise PresetError(f"{source}: {err}") from None
     return preset  # type: ignore[no-any-return]
+
+
+def _events(preset: Preset, entries: Any, check_hurwitz: bool) -> tuple[Event, ...]:
+    """Validate ``[[events]]`` entries against ``preset`` (their start), in order; each problem
+    names the entry and its field, e.g. ``events[2].value: super_twisting.x.g1: expected a number``.
+
+    Each value is checked by applying it, in order, to the settings the earlier events have
+    made, exactly as the run will (``stviz.sim.change_field``); an event keeps the value the
+    field then holds (1 for a float field is kept as 1.0).
+    """
+    if not isinstance(entries, list):
+        raise PresetError(f"events: expected an array of tables ([[events]] entries), got {_show(entries)}")
+    s = preset.sim
+    last = int(math.ceil(s.duration / s.control_period - 1e-9)) - 1  # the last control step flown
+    out = []
+    current = preset
+    for i, entry in enumerate(entries):
+        where = f"events[{i}]"
+        if not isinstance(entry, dict):
+            raise PresetError(f"{where}: expected a table with t, key and value, got {_show(entry)}")
+        for name in entry:
+            if name not in EVENT_KEYS:
+                raise PresetError(f"{where}.{name}: unknown key (expected one of: {', '.join(EVENT_KEYS)})")
+        for name in EVENT_KEYS:
+            if name not in entry:
+                raise PresetError(f"{where}.{name}: missing (each event needs t, key and value)")
+        t = float(_check_number(entry["t"], float, f"{where}.t", _AT_OR_AFTER_ZERO))
+        if round(t / s.control_period) > last:
+            raise PresetError(
+                f"{where}.t: {t:g} s is beyond the run (its last control step is at "
+                f"t = {last * s.control_period:g} s)"
+            )
+        key = entry["key"]
+        if not isinstance(key, str):
+            raise PresetError(
+                f"{where}.key: expected a dotted preset key such as wind.speed, got {_show(key)}"
+            )
+        _check_key_path(key.split("."), f"{where}.key")
+        if not live_key(key):
+            raise PresetError(
+                f"{where}.key: {key} cannot change during a run (an event may change the controller, "
+                f"a gain or a disturbance: {', '.join(name + '.*' for name in LIVE_TABLES)})"
+            )
+        current = with_fields(current, {key: entry["value"]}, f"{where}.value", check_hurwitz)
+        out.append(Event(t, key, _field(current, key)))
+    return tuple(out)
+
+
+_AT_OR_AFTER_ZERO = Bounds(ge=0.0)
+
+
+def _field(preset: Preset, key: str) -> Any:
+    """The value of the dotted ``key`` in ``preset``."""
+    obj: Any = preset
+    for part in key.split("."):
+        obj = getattr(obj, part)
+    return obj
 
 
 def parse_toml(text: str, source: str) -> dict[str, Any]:
@@ -465,6 +563,19 @@ def with_fields(
     return preset_from_dict(table, source, check_hurwitz)
 
 
+def events_for(t: float, key: str, after: Preset) -> tuple[Event, ...]:
+    """The timed events that record a change of ``key`` at ``t`` s which made the settings ``after``.
+
+    One event with the field's new value; an axis switched from L back to typed-in gains
+    (``super_twisting.x.L = None``, which TOML cannot hold) is recorded as its g1 and g2.
+    """
+    value = _field(after, key)
+    if value is None and key.startswith("super_twisting.") and key.endswith(".L"):
+        axis = key.rsplit(".", 1)[0]
+        return tuple(Event(t, f"{axis}.{g}", _field(after, f"{axis}.{g}")) for g in ("g1", "g2"))
+    return (Event(t, key, value),)
+
+
 def _deep_copy(table: dict[str, Any]) -> dict[str, Any]:
     return {k: (_deep_copy(v) if isinstance(v, dict) else v) for k, v in table.items()}
 
@@ -519,6 +630,8 @@ def to_toml(preset: Preset, header: str = "") -> str:
     scalars, tables = [], []
     for f in dataclasses.fields(preset):
         value = getattr(preset, f.name)
+        if f.name == "events":
+            continue  # written last, as [[events]] entries
         if dataclasses.is_dataclass(value):
             tables.append((f.name, value))
         elif value is not None:
@@ -526,6 +639,9 @@ def to_toml(preset: Preset, header: str = "") -> str:
     lines += scalars
     for name, value in tables:
         _write_table(lines, name, value)
+    for event in preset.events:
+        lines += ["", "[[events]]", f"t = {_toml_value(event.t)}", f"key = {_toml_value(event.key)}"]
+        lines.append(f"value = {_toml_value(event.value)}")
     return "\n".join(lines) + "\n"
 
 

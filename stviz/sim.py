@@ -14,6 +14,7 @@ the readable Python controller classes. Tests hold them bit-identical.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -23,7 +24,7 @@ from stviz import kernel
 from stviz.control import REGISTRY, Controller, Gains, make_controller
 from stviz.disturbance import DisturbanceSeries
 from stviz.model import IP, STATE_SIZE, VehicleParams, euler_from_quat, integrate, mix
-from stviz.presets import Preset
+from stviz.presets import Event, Preset, PresetError, live_key, with_fields
 from stviz.reference import CubicReference
 
 # The divergence thresholds and the trace columns live in the kernel (numba needs them
@@ -91,8 +92,9 @@ ENGINES = ("kernel", "reference")
 class Simulation:
     """Plant, reference, disturbances and one controller, stepped one control period at a time.
 
-    Live changes (gains, controller, wind amplitude, disturbances) take effect at
-    the next :meth:`step`; :meth:`reset` returns to the initial state.
+    Live changes (gains, controller, wind amplitude, disturbances: :func:`change_field`) take
+    effect at the next :meth:`step`; the preset's timed events (``[[events]]``) are such
+    changes, each made before its control step; :meth:`reset` returns to the start.
     """
 
     def __init__(
@@ -108,15 +110,6 @@ class Simulation:
         if controller not in REGISTRY:
             raise ValueError(f"unknown controller {controller!r}; expected one of {', '.join(REGISTRY)}")
         self.engine = engine
-        self.preset = preset
-        self.params: VehicleParams = preset.vehicle
-        self._p = self.params.as_array()
-        self.period = preset.sim.control_period
-        self.substeps = max(1, int(round(self.period / preset.sim.dt)))
-        self.dt = self.period / self.substeps
-        self.n_steps = int(math.ceil(preset.sim.duration / self.period - 1e-9))
-        self.reference: CubicReference = preset.build_reference()
-        self.series = series if series is not None else preset.build_disturbances()
         self.gains: Gains = preset.gains
         self.controller_name = controller
         #: the Python controller object (reference engine only)
@@ -127,16 +120,34 @@ class Simulation:
         self._cstate = self._cs2[0]
         self._cid2 = np.zeros(1, dtype=np.int64)
         self._G2 = kernel.pack_gains(self.gains)[None]
-        self._P2 = self._p[None]
-        self._R2 = kernel.pack_reference(self.reference)[None]
         self._row3 = np.empty((1, 1, kernel.ROW_SIZE))
         self._steps1, self._code1 = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
         self._dist_of: tuple[DisturbanceSeries, float] | None = None
         self._wind3 = self._tau3 = np.zeros((1, 1, 3))
-        self._make_controller()
+        self._begin(preset, series)
+        self._start_controller = controller
         self.record = record
         self.trace = Trace(self.n_steps if record else 1)
         self.reset()
+
+    def _begin(self, start: Preset, series: DisturbanceSeries | None) -> None:
+        """Take ``start`` as what the run starts from: timing, vehicle, reference, disturbances, events."""
+        #: the preset the run starts from, with its timed events; ``preset`` is the settings now
+        self.start = start
+        self.params: VehicleParams = start.vehicle
+        self._p = self.params.as_array()
+        self.period = start.sim.control_period
+        self.substeps = max(1, int(round(self.period / start.sim.dt)))
+        self.dt = self.period / self.substeps
+        self.n_steps = int(math.ceil(start.sim.duration / self.period - 1e-9))
+        self.reference: CubicReference = start.build_reference()
+        self._start_series = series if series is not None else start.build_disturbances()
+        self._P2 = self._p[None]
+        self._R2 = kernel.pack_reference(self.reference)[None]
+        #: (step, index in the file, event), by step; events at one step in file order
+        self._timeline: list[tuple[int, int, Event]] = sorted(
+            ((e.step(self.period), i, e) for i, e in enumerate(start.events)), key=lambda item: item[0]
+        )
 
     @property
     def x(self) -> NDArray[np.float64]:
@@ -148,15 +159,29 @@ class Simulation:
         self._x2[0] = value
 
     # --- live changes ---------------------------------------------------------
-    def reset(self) -> None:
-        """Back to the preset's initial state, time zero, controller state cleared."""
-        self.x = self.preset.initial_state()
+    def reset(self, start: Preset | None = None, series: DisturbanceSeries | None = None) -> None:
+        """Back to t = 0 of the run: the start's initial state, gains, disturbances and controller,
+        its timed events pending again, the controller's state cleared; the trace restarts.
+
+        With ``start``, that preset is the run's start from now on, flown by the current
+        controller on ``series`` (default: drawn from ``start``): the dashboard's Reset, which
+        starts over from the settings it has now.
+        """
+        if start is not None:
+            self._begin(start, series)
+            self._start_controller = self.controller_name
+        #: the settings in force now: the start's, with the timed events applied so far
+        self.preset = replace(self.start, events=()) if self.start.events else self.start
+        self.series = self._start_series
+        self._next_event = 0
+        self.gains = self.start.gains
+        self._G2[0] = kernel.pack_gains(self.gains)
+        self.controller_name = self._start_controller
+        self._make_controller()  # state from zero; the reference engine's controller anew, on these gains
+        self.x = self.start.initial_state()
         self.k = 0
         self.status = RUNNING
         self.divergence: Divergence | None = None
-        self._cstate[:] = 0.0
-        if self.controller is not None:
-            self.controller.reset()
         self.trace.clear()
         self.last_row = np.full(len(TRACE_COLUMNS), np.nan)
 
@@ -181,10 +206,6 @@ class Simulation:
         if self.controller is not None:
             self.controller.set_gains(gains)
 
-    def set_wind_speed(self, speed: float) -> None:
-        """Rescale the same wind realisation to amplitude L (m/s)."""
-        self.series.wind_speed = float(speed)
-
     def set_disturbances(self, preset: Preset, series: DisturbanceSeries | None = None) -> None:
         """Take ``preset``'s wind and matched disturbance (or ``series`` drawn from them) from now on."""
         self.preset = replace(self.preset, wind=preset.wind, matched=preset.matched)
@@ -197,9 +218,11 @@ class Simulation:
         return self.k * self.period
 
     def step(self) -> str:
-        """Advance one control period: sample, control, mix, integrate, check. Returns status."""
+        """Advance one control period: timed events due, sample, control, mix, integrate, check. Returns status."""
         if self.status != RUNNING:
             return self.status
+        if self._next_event < len(self._timeline) and self._timeline[self._next_event][0] <= self.k:
+            self._apply_events()
         if self.engine == "kernel":
             code = self._kernel_step()
             self.last_row = self._row3[0, 0].copy()
@@ -219,6 +242,13 @@ class Simulation:
         elif self.k >= self.n_steps:
             self.status = FINISHED
         return self.status
+
+    def _apply_events(self) -> None:
+        """The timed events due before this step, in order, each as the dashboard applies a change."""
+        while self._next_event < len(self._timeline) and self._timeline[self._next_event][0] <= self.k:
+            _, index, event = self._timeline[self._next_event]
+            self._next_event += 1
+            change_field([self], self.preset, event.key, event.value, f"{self.start.name}: events[{index}]")
 
     def _kernel_step(self) -> int:
         """One period through the compiled loop (what ``kernel.control_step`` does, without rebuilding arrays)."""
@@ -304,3 +334,47 @@ class Simulation:
         if err > MAX_ERROR:
             return f"tracking error {err:.0f} m exceeded {MAX_ERROR:.0f} m"
         return None
+
+
+def change_field(
+    sims: Sequence[Simulation],
+    preset: Preset,
+    key: str,
+    value: object,
+    source: str = "dashboard",
+    check_hurwitz: bool = False,
+) -> Preset:
+    """Change the field ``key`` of ``preset`` (the settings the running ``sims`` fly) to ``value``
+    and give it to them from their next control step; returns the new settings.
+
+    The one place a run changes in flight: the dashboard's controls and a preset's timed events
+    both come here, so a replayed change flies bit for bit as the live one did. ``sims`` share one
+    disturbance realisation (compare mode) and keep sharing one: a gain reaches each controller
+    (its integral state kept), ``controller`` switches controller (its state from zero),
+    ``wind.speed`` rescales the same realisation, any other ``wind.*`` or ``matched.*`` field
+    draws the series again from the same seed (from t = 0 of the run, so the run goes on at its
+    step k). The value is validated like a preset file's (errors name ``source`` and the key); a
+    key that is not live (``stviz.presets.live_key``: timing, vehicle, initial state, reference)
+    is refused, since it changes only with a new run.
+    """
+    if not live_key(key):
+        raise PresetError(f"{source}: {key}: cannot change during a run; it changes only with a new run")
+    new = with_fields(replace(preset, events=()), {key: value}, source, check_hurwitz)
+    table = key.partition(".")[0]
+    if key == "controller":
+        for s in sims:
+            s.set_controller(new.controller)
+    elif key == "wind.speed" and sims:
+        series = replace(sims[0].series, wind_speed=new.wind.speed)  # the same gusts, rescaled
+        for s in sims:
+            s.set_disturbances(new, series)
+    elif table in ("wind", "matched"):
+        series = new.build_disturbances()
+        for s in sims:
+            s.set_disturbances(new, series)
+    else:
+        for s in sims:
+            s.set_gains(new.gains)
+    for s in sims:
+        s.preset = new
+    return new

@@ -415,6 +415,7 @@ class _Plan:
         from stviz import kernel as K
         from stviz.presets import preset_table
 
+        K.refuse_events(preset, "stviz sweep")
         self.preset, self.dims, self.seeds, self.controller = preset, dims, seeds, controller
         self.shape = tuple(len(d.values) for d in dims)
         self.n_cells = int(np.prod(self.shape))

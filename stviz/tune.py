@@ -162,6 +162,7 @@ class _Flyer:
         from stviz.disturbance import matched_torque, sample_times, wind_draws
         from stviz.sweep import _gain_slots
 
+        K.refuse_events(preset, "stviz tune")
         self.K = K
         self.preset = preset
         self.tunables: tuple[Tunable, ...] = REGISTRY[controller].tunable

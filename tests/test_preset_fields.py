@@ -16,6 +16,8 @@ def leaves(cls: type, prefix: str = "") -> list[tuple[str, typing.Any, dict]]:
     out = []
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
+        if cls is Preset and f.name == "events":
+            continue  # an array of tables, not a field: tests/test_events.py checks it
         key = f"{prefix}{f.name}"
         hint = hints[f.name]
         if dataclasses.is_dataclass(hint):

@@ -769,9 +769,18 @@ class Dashboard:
 
     def _export_preset(self, event: Any) -> None:
         preset = self.loop.export_preset()
+        flown = ",".join(self.loop.flown) if self.loop.compare else preset.controller  # as the run started
+        changes = (
+            f"the {len(preset.events)} [[events]] at the end are the changes made during the flight, "
+            "each at the control step it took effect (t = k T)"
+            if preset.events
+            else "nothing was changed during the flight"
+        )
         header = (
             f"Exported from the stviz dashboard on {time.strftime('%Y-%m-%d %H:%M:%S')} (from preset {preset.name}).\n"
-            f"Reproduce with: stviz run --preset FILE (flies {preset.controller}; --controller all for every one)."
+            "The flight since the last reset: these settings are what it started from at t = 0, and\n"
+            f"{changes}.\n"
+            f"Reproduce with: stviz run --preset FILE --controller {flown} (bit for bit; --controller all for every one)."
         )
         if event.client is not None:
             safe = re.sub(r"[^A-Za-z0-9._-]+", "_", preset.name).strip("._") or "preset"

@@ -23,9 +23,9 @@ from numpy.typing import NDArray
 from stviz.analysis import AxisMetrics
 from stviz.conditions import AxisReport, preset_report
 from stviz.control import REGISTRY
-from stviz.presets import Preset, PresetError, with_fields
+from stviz.presets import Event, Preset, PresetError, events_for, live_key, with_fields
 from stviz.results import compute_metrics
-from stviz.sim import COL, DIVERGED, FINISHED, RUNNING, Simulation
+from stviz.sim import COL, DIVERGED, FINISHED, RUNNING, Simulation, change_field
 
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
 #: seconds of history in the live plots
@@ -119,11 +119,6 @@ Intent = (
     | SetLoop
     | SetMetricsFrom
 )
-
-#: keys whose change re-generates the disturbance series (same seed)
-_DISTURBANCE_PREFIXES = ("wind.", "matched.")
-#: keys the running simulation can take without a reset
-_LIVE_PREFIXES = ("super_twisting.", "smc.", "pd.", "altitude.", "yaw.")
 
 
 class RingBuffer:
@@ -241,7 +236,8 @@ class SimLoop:
         *,
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
-        self.preset = preset
+        self._held_notes: list[tuple[str, str]] = []  #: said when the loop starts (no listener yet)
+        self.preset = self._without_events(preset, self._held_notes)
         self.primary = controller or preset.controller
         self.compare = False
         self.compare_names: tuple[str, ...] = ("pd", "super-twisting")
@@ -271,6 +267,10 @@ class SimLoop:
         self._preview_request = threading.Event()
         self._preview_version = 0
         self.applied: list[Intent] = []  #: every intent applied, in order (for tests and the log)
+        #: what the run since the last reset started from (its controller the primary one then)
+        self.run_start: Preset = self.preset
+        #: the changes applied to the flights since the last reset, each at the step it took effect
+        self.events: list[Event] = []
         self.flights: list[Flight] = []
         self._build_flights()
         self._stop = threading.Event()
@@ -303,6 +303,24 @@ class SimLoop:
         series = self.preset.build_disturbances()
         self.flights = [Flight(n, Simulation(self.preset, n, series=series)) for n in self.flown]
         self.version += 1
+        self._new_run()
+
+    def _new_run(self) -> None:
+        """The flights start from the settings now: the export's base; no changes recorded yet."""
+        self.run_start = dataclasses.replace(self.preset, controller=self.primary)
+        self.events = []
+
+    @staticmethod
+    def _without_events(preset: Preset, notes: list[tuple[str, str]]) -> Preset:
+        """``preset`` without its timed events, which the dashboard does not fly (a note says so)."""
+        if not preset.events:
+            return preset
+        notes.append((
+            "warning",
+            f"preset {preset.name}: its {len(preset.events)} timed event(s) are not flown here; the "
+            "dashboard flies its settings from t = 0 (stviz run --preset FILE flies the events)",
+        ))  # fmt: skip
+        return dataclasses.replace(preset, events=())
 
     def _series(self):  # type: ignore[no-untyped-def]
         return self.flights[0].sim.series
@@ -333,7 +351,7 @@ class SimLoop:
                 self._build_flights()
             else:
                 f = self.flights[0]
-                f.sim.set_controller(intent.name)
+                self.preset = self._change("controller", intent.name)
                 f.name = intent.name
                 self.version += 1
             self._request_preview()
@@ -343,7 +361,10 @@ class SimLoop:
             self._build_flights()
             self.playing = True  # a new comparison starts flying at once
         elif isinstance(intent, LoadPreset):
-            self.preset = intent.preset
+            notes: list[tuple[str, str]] = []
+            self.preset = self._without_events(intent.preset, notes)
+            for kind, text in notes:
+                self._notify(kind, text)
             self.primary = intent.preset.controller if not self.compare else self.primary
             self._build_flights()
             self.playing = True
@@ -369,41 +390,51 @@ class SimLoop:
 
     def _set_field(self, key: str, value: object) -> None:
         try:
-            new = with_fields(self.preset, {key: value}, check_hurwitz=False)
+            if live_key(key):
+                new = self._change(key, value)
+            else:  # vehicle, initial state, reference, timing: a new run
+                new = with_fields(self.preset, {key: value}, check_hurwitz=False)
         except PresetError as err:
             self._notify("error", f"rejected: {err}")
             return
         self.preset = new
-        if key.startswith(_LIVE_PREFIXES):
-            for f in self.flights:
-                f.sim.set_gains(new.gains)
-            if key.startswith("super_twisting."):
-                for axis, rep in analyse(new, flown=False).items():
-                    h = rep.hurwitz
-                    if not h.stable:
-                        self._notify(
-                            "warning", f"{axis}-axis surface is not Hurwitz ({h.reason}): expect divergence"
-                        )
-        elif key == "wind.speed":  # same gusts, rescaled: every flight shares the series
-            self.flights[0].sim.set_wind_speed(new.wind.speed)
-        elif key.startswith(_DISTURBANCE_PREFIXES):
-            series = new.build_disturbances()
-            for f in self.flights:
-                f.sim.set_disturbances(new, series)
-        else:  # vehicle, initial state, reference, timing: a new run
+        if not live_key(key):
             self._build_flights()
+        elif key.startswith("super_twisting."):
+            for axis, rep in analyse(new, flown=False).items():
+                h = rep.hurwitz
+                if not h.stable:
+                    self._notify(
+                        "warning", f"{axis}-axis surface is not Hurwitz ({h.reason}): expect divergence"
+                    )
         self._request_preview()
 
+    def _change(self, key: str, value: object) -> Preset:
+        """A live change for every flight from its next step (``stviz.sim.change_field``, as a timed
+        event of ``stviz run`` makes it), recorded as events while a flight is running."""
+        sims = [f.sim for f in self.flights]
+        new = change_field(sims, self.preset, key, value)
+        running = [s.k for s in sims if s.status == RUNNING]
+        if not running:  # every flight has stopped: this changes no flight (the next run starts from it)
+            return new
+        k = max(running)  # the flights that still step do so together: one next step k
+        if k == 0 and not self.events:  # nothing flown yet: the run starts from it, exactly
+            self.run_start = dataclasses.replace(new, controller=self.primary)
+        else:
+            self.events += events_for(round(k * sims[0].period, 9), key, new)
+        return new
+
     def _reset(self) -> None:
-        """Back to t = 0; a pause the loop made itself (end of run, divergence) is lifted."""
+        """Back to t = 0 from the settings now; a pause the loop made itself (end, divergence) is lifted."""
         if self._auto_paused:
             self.playing = True
             self._auto_paused = False
+        series = self._series()  # the realisation flown now: what the settings now draw, bit for bit
         for f in self.flights:
-            f.sim.preset = self.preset
-            f.sim.reset()
+            f.sim.reset(self.preset, series)
             f.clear()
         self.epoch += 1
+        self._new_run()
 
     # --- stepping -------------------------------------------------------------
     def _step_all(self) -> bool:
@@ -537,6 +568,9 @@ class SimLoop:
 
     def start(self) -> None:
         """Start the loop thread and the preview worker (daemon threads)."""
+        for kind, text in self._held_notes:
+            self._notify(kind, text)
+        self._held_notes.clear()
         for target in (self.run, self._preview_worker):
             t = threading.Thread(target=target, daemon=True, name=f"stviz-{target.__name__}")
             t.start()
@@ -582,9 +616,14 @@ class SimLoop:
                     fn(path, version)
 
     def export_preset(self) -> Preset:
-        """The current settings as a preset that flies the current (first) controller."""
+        """The flight since the last reset as a preset: the settings it started from (flying the
+        controller it started with) and, as timed events, the changes made during it.
+
+        ``stviz run --preset FILE`` flies it bit for bit as the dashboard did. Changes made after
+        every flight stopped (end, divergence) changed no flight and are not in it.
+        """
         with self._lock:
-            return dataclasses.replace(self.preset, controller=self.primary)
+            return dataclasses.replace(self.run_start, events=tuple(self.events))
 
     # --- reading --------------------------------------------------------------
     def snapshot(self) -> Snapshot:
