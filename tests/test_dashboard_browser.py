@@ -168,13 +168,19 @@ def test_divergence_pauses_with_a_visible_notice_and_reset_recovers(page, dash):
 
 
 def test_exported_preset_runs_from_the_command_line(page, dash, tmp_path):
+    epoch = dash.loop.epoch  # a run in progress: the export holds the flight since its reset
+    page.get_by_role("button", name="Reset", exact=True).click()
+    wait_for(lambda: dash.loop.epoch > epoch and flight(dash).t > 0.5, 120, "a run in progress")
     set_slider(page, "g2 (m/s⁵)", 20.0)
     wait_for(lambda: dash.loop.preset.super_twisting.x.g2 == 20.0, 120, "g2 to reach the sim")
     with page.expect_download(timeout=30_000) as dl:
         page.get_by_role("button", name="Download preset (.toml)").click()
     path = tmp_path / "exported.toml"
     dl.value.save_as(path)
-    assert "g2 = 20.0" in path.read_text()
+    exported = load_preset(str(path))  # a change made mid-run is a timed event on the run's start
+    assert exported.super_twisting.x.g2 == 20.0 or ("super_twisting.x.g2", 20.0) in [
+        (e.key, e.value) for e in exported.events
+    ]
     res = run_cli("run", "--preset", str(path), "--out", str(tmp_path / "out"))
     assert res.returncode == 0, res.stderr
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
