@@ -417,7 +417,7 @@ class Dashboard:
         self.envelope_panel = EnvelopePanel(self.server, lambda: self.loop.preset, self._on_notice)
         with gui.add_folder("Export"):
             gui.add_button("Download preset (.toml)", icon=viser.Icon.DOWNLOAD,
-                           hint="current settings as a preset: stviz run --preset FILE reproduces it").on_click(self._export_preset)  # fmt: skip
+                           hint="the flight since reset: its start settings and mid-run changes as [[events]]; stviz run --preset FILE reproduces it").on_click(self._export_preset)  # fmt: skip
             gui.add_button("Download run (.csv)", icon=viser.Icon.DOWNLOAD,
                            hint="trace of the flight(s) since reset").on_click(self._export_csv)  # fmt: skip
             gui.add_button("Save recording (.viser)", icon=viser.Icon.DOWNLOAD,
