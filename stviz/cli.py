@@ -14,8 +14,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from stviz import __version__, bench, sweep, tune_cli
+from stviz import __version__, bench, sweep
 from stviz.errors import UserError
+from stviz.sweep import tune_cli
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE = 0, 1, 2
 

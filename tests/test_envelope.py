@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from stviz.envelope import NOBODY, run_envelope
 from stviz.presets import with_fields
 from stviz.results import run_many
 from stviz.sweep import SweepError
+from stviz.sweep.envelope import NOBODY, run_envelope
 
 FROM = 20.0
 #: paper-sim's matched torque at 1/5, 1, 2 and 4 times its amplitude (and bias) of 0.05 (0.01) N m
@@ -98,7 +98,7 @@ def test_cli_envelope_with_tuned_gains(tmp_path):
 def test_every_controller_has_its_dashboard_colour_in_the_winner_map():
     from stviz.app.scene import COLORS, hex_color
     from stviz.control import REGISTRY
-    from stviz.envelope import COLOURS
+    from stviz.sweep.heatmap import COLOURS
 
     assert set(COLORS) == set(REGISTRY) == set(COLOURS)
     assert all(hex_color(COLORS[n]).lower() == COLOURS[n] for n in REGISTRY)

@@ -305,7 +305,7 @@ def test_unreachable_scheduler_is_a_user_error(monkeypatch):
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    monkeypatch.setattr(sweep, "DASK_CONNECT_TIMEOUT", 1.0)
+    monkeypatch.setattr(sweep.cluster, "DASK_CONNECT_TIMEOUT", 1.0)
     with pytest.raises(UserError) as err:
         sweep.main(_args("--grid", "g1=2:6:3", "--dask", f"tcp://127.0.0.1:{port}"))
     assert str(err.value).startswith("--dask: cannot reach a dask scheduler")

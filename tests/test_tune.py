@@ -10,7 +10,7 @@ import pytest
 from stviz.control import REGISTRY
 from stviz.presets import load_preset
 from stviz.results import run_many
-from stviz.tune import INFEASIBLE, Limits, TuneError, population_plan, tune
+from stviz.sweep.tune import INFEASIBLE, Limits, TuneError, population_plan, tune
 
 from .conftest import run_cli
 

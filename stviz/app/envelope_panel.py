@@ -1,6 +1,6 @@
 """The dashboard's envelope panel: several controllers over a disturbance grid, and who wins each cell.
 
-The computation is ``stviz.envelope.run_envelope`` (what ``stviz sweep`` does
+The computation is ``stviz.sweep.envelope.run_envelope`` (what ``stviz sweep`` does
 with several controllers), run in a background thread on the current preset's
 gains; the heat maps say whose gains they are.
 """
@@ -103,7 +103,7 @@ class EnvelopePanel:
             self._busy.release()
 
     def _envelope(self) -> Any:
-        from stviz.envelope import run_envelope
+        from stviz.sweep.envelope import run_envelope
 
         try:
             grid = self._grid()

@@ -1,6 +1,6 @@
 """The dashboard's "Tune fairly" panel: ``stviz tune`` in a background thread, its progress, load a result.
 
-The tuning itself is ``stviz.tune.tune`` (the same as ``stviz tune``): every
+The tuning itself is ``stviz.sweep.tune.tune`` (the same as ``stviz tune``): every
 ticked controller gets the same optimizer, budget, seeds, cost and limits.
 """
 
@@ -80,7 +80,7 @@ class TunePanel:
             self._busy.release()
 
     def _tune(self) -> Any:
-        from stviz.tune import Limits, tune
+        from stviz.sweep.tune import Limits, tune
 
         names = [n for n, h in self.pick.items() if h.value]
         if not names:
@@ -152,7 +152,7 @@ class TunePanel:
 
     def load_all(self) -> Preset | None:
         """The current preset with every tuned controller's gains, unless two tuned the same gain."""
-        from stviz.tune import with_tuned_gains
+        from stviz.sweep.tune import with_tuned_gains
 
         gains: dict[str, float] = {}
         for name, r in self.report.results.items():

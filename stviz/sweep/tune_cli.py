@@ -1,14 +1,13 @@
-"""``stviz tune``: the command line of ``stviz.tune`` (arguments, progress bar, files)."""
+"""``stviz tune``: the command line of ``stviz.sweep.tune`` (arguments, progress bar, files)."""
 
 from __future__ import annotations
 
 import argparse
 import math
-import sys
 from pathlib import Path
-from typing import Any
 
 from stviz.errors import UserError
+from stviz.sweep.common import ProgressBar
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -67,24 +66,15 @@ def _positive(text: str | None, flag: str) -> float | None:
 
 
 class _Bar:
-    """A tqdm bar per controller on a terminal's stderr; silent when stderr is not a terminal."""
+    """One progress bar per controller (``ProgressBar`` on a terminal's stderr; silent otherwise)."""
 
     def __init__(self) -> None:
-        self.tty = sys.stderr.isatty()
-        self.bars: dict[str, Any] = {}
+        self.bars: dict[str, ProgressBar] = {}
 
     def __call__(self, name: str, done: int, total: int) -> None:
-        if not self.tty:
-            return
-        bar = self.bars.get(name)
-        if bar is None:
-            try:
-                from tqdm import tqdm
-            except ImportError:
-                sys.stderr.write(f"\rtune {name}: {done}/{total} flights")
-                return
-            bar = self.bars[name] = tqdm(total=total, unit="flight", desc=f"tune {name}", leave=False)
-        bar.update(done - bar.n)
+        if name not in self.bars:
+            self.bars[name] = ProgressBar(f"tune {name}", "flight")
+        self.bars[name](done, total)
 
     def close(self) -> None:
         for bar in self.bars.values():
@@ -95,7 +85,7 @@ def main(args: argparse.Namespace) -> int:
     from stviz.cli import _announce_compile, _controller_list, check_out_dir
     from stviz.presets import load_preset, to_toml
     from stviz.results import write_json
-    from stviz.tune import Limits, format_report, tune
+    from stviz.sweep.tune import Limits, format_report, tune
 
     preset = load_preset(args.preset, args.overrides)
     names = _controller_list(args.controller, preset.controller)
@@ -113,7 +103,7 @@ def main(args: argparse.Namespace) -> int:
         check_out_dir(args.out)
     client = None
     if args.dask is not None:
-        from stviz.sweep import connect
+        from stviz.sweep.cluster import connect
 
         client = connect(args.dask)
     _announce_compile()

@@ -23,18 +23,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from stviz.errors import MissingDependency
 from stviz.presets import Preset, load_preset
-from stviz.sweep import METRIC_UNITS, SweepError, SweepResult, run_sweep
+from stviz.sweep.common import METRIC_UNITS, SweepError
+from stviz.sweep.result import SweepResult
+from stviz.sweep.run import run_sweep
 
-#: colours of the controllers in the winner map, by registry name: the dashboard's (stviz.app.scene.COLORS)
-COLOURS = {
-    "pd": "#d62728",
-    "super-twisting": "#1f77b4",
-    "smc-sign": "#ff7f0e",
-    "smc-tanh": "#2ca02c",
-    "pid": "#9467bd",
-}
 NOBODY = -1
 
 
@@ -163,79 +156,10 @@ class EnvelopeResult:
         return "\n".join(lines)
 
     def heatmap(self, path: str | Path, dpi: int = 110) -> Path:
-        """``envelope.png``: each controller's metric (shared log scale, diverged cells marked ×) and the winner map."""
-        try:
-            import matplotlib
-            from matplotlib.colors import ListedColormap, LogNorm, Normalize
-            from matplotlib.figure import Figure
-            from matplotlib.patches import Patch
-        except ImportError:
-            raise MissingDependency(
-                "the envelope heat map needs matplotlib: pip install 'stviz[plot]' (or pip install matplotlib)"
-            ) from None
-        path = Path(path)
-        first = self.first
-        names = list(self.grid)
-        xs = self.grid[names[0]]
-        ys = self.grid[names[1]] if len(names) > 1 else np.array([0.0])
-        shape2 = (xs.size, ys.size)
-        n = len(self.controllers)
-        fig = Figure(figsize=(3.3 * (n + 1) + 1.0, 3.8), dpi=dpi, layout="constrained")
-        axs = fig.subplots(1, n + 1, sharey=True)
-        vals = np.concatenate(
-            [self.mean(c)[~self.diverged(c) & np.isfinite(self.mean(c))].ravel() for c in self.controllers]
-        )
-        vals = vals[vals > 0]
-        if vals.size and vals.max() / vals.min() > 20:
-            norm: Any = LogNorm(vals.min(), vals.max())
-        elif vals.size:
-            norm = Normalize(vals.min(), max(vals.max(), vals.min() + 1e-12))
-        else:
-            norm = Normalize(0.0, 1.0)
-        cmap = matplotlib.colormaps["viridis"].with_extremes(bad="#d9d9d9")
-        ex, ey = _edges(xs), _edges(ys) if len(names) > 1 else np.array([-0.5, 0.5])
-        unit = METRIC_UNITS.get(first.metric, "")
-        mesh = None
-        for ax, c in zip(axs, self.controllers, strict=False):
-            z = np.where(self.diverged(c), np.nan, self.mean(c)).reshape(shape2).T
-            mesh = ax.pcolormesh(ex, ey, np.ma.masked_invalid(z), norm=norm, cmap=cmap, shading="flat")
-            div = self.diverged(c).reshape(shape2)
-            for i0, i1 in np.argwhere(div):
-                ax.text(xs[i0], ys[i1], "×", ha="center", va="center", color="#d62728", fontsize=10)
-            ax.set(title=c, xlabel=_label(names[0], first.keys[names[0]]))
-        win = self.winner().reshape(shape2).T
-        colours = ["#ffffff"] + [COLOURS.get(c, "#7f7f7f") for c in self.controllers]
-        axs[-1].pcolormesh(
-            ex, ey, win + 1, cmap=ListedColormap(colours), vmin=-0.5, vmax=n + 0.5, shading="flat"
-        )
-        axs[-1].set(title="winner", xlabel=_label(names[0], first.keys[names[0]]))
-        handles = [Patch(color=COLOURS.get(c, "#7f7f7f"), label=c) for c in self.controllers]
-        handles.append(Patch(facecolor="#ffffff", edgecolor="#999999", label="every one diverged"))
-        axs[-1].legend(handles=handles, fontsize=7, loc="upper left", framealpha=0.85)
-        if len(names) > 1:
-            axs[0].set_ylabel(_label(names[1], first.keys[names[1]]))
-        else:
-            axs[0].set_yticks([])
-        if mesh is not None:
-            fig.colorbar(mesh, ax=list(axs[:-1]), label=f"{first.metric} [{unit}]" if unit else first.metric)
-        fig.suptitle(
-            f"{first.preset.name}: {first.metric} from t = {first.metrics_from:g} s, mean over "
-            f"{len(first.seeds)} seed(s); grey ×: diverged on a seed",
-            fontsize=10,
-        )
-        fig.savefig(path, format="png")
-        return path
+        """``envelope.png``: each controller's metric (one scale, x where it diverged) and the winner map."""
+        from stviz.sweep.heatmap import envelope_heatmap
 
-
-def _label(name: str, keys: tuple[str, ...]) -> str:
-    return name if keys == (name,) else f"{name} ({', '.join(keys)})"
-
-
-def _edges(c: NDArray[np.float64]) -> NDArray[np.float64]:
-    if c.size == 1:
-        return np.array([c[0] - 0.5, c[0] + 0.5])
-    mid = (c[1:] + c[:-1]) / 2
-    return np.concatenate(([c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]))
+        return envelope_heatmap(self, path, dpi)
 
 
 def _cell(v: Any) -> Any:

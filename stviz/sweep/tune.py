@@ -160,7 +160,7 @@ class _Flyer:
     ) -> None:
         from stviz import kernel as K
         from stviz.disturbance import matched_torque, sample_times, wind_draws
-        from stviz.sweep import _gain_slots
+        from stviz.sweep.keys import _gain_slots
 
         K.refuse_events(preset, "stviz tune")
         self.K = K
