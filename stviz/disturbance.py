@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
+from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -175,27 +178,150 @@ def wind_draw(spec: WindSpec, duration: float, period: float, seed: int) -> NDAr
 
 
 def wind_draws(
-    spec: WindSpec, duration: float, period: float, seeds: list[int], threads: int = 1
+    spec: WindSpec, duration: float, period: float, seeds: Sequence[int], threads: int = 1
 ) -> NDArray[np.float64]:
-    """:func:`wind_draw` for each seed, stacked (S, n, 3), drawn on ``threads`` threads.
+    """:func:`wind_draw` for each seed, stacked (S, n, 3) m/s, drawn on up to ``threads`` threads.
 
-    Each draw is independent (its own generator), so the result does not depend
-    on the thread count.
+    Each seed's wind is exactly (bit for bit) ``spec.speed * wind_shape(spec,
+    times, default_rng(seed))``, whatever the thread count or the other seeds.
+    A Dryden draw costs its random numbers and little else: the shaping filters
+    are computed once, the seeds are filtered together, and the draws are kept
+    (:data:`WIND_CACHE_BYTES`, least recently used out first), so a batch whose
+    seeds were drawn before (the next controller of a tune, a sweep's cells that
+    share seeds, the same batch flown again) costs nothing, or one copy.
+
+    The array is read-only: it may be the kept draw itself.
     """
     times = sample_times(duration, period)
-    out = np.empty((len(seeds), times.size, 3))
+    n, seeds = times.size, [int(s) for s in seeds]
+    if spec.model != "dryden":  # no randomness: one shape for every seed
+        one = spec.speed * wind_shape(spec, times, np.random.default_rng(0))
+        out = np.ascontiguousarray(np.broadcast_to(one, (len(seeds), n, 3)))
+        out.setflags(write=False)
+        return out
+    dt = float(times[1] - times[0]) if n > 1 else 0.01
+    keys = [(spec, n, dt, s) for s in seeds]
+    with _wind_lock:
+        kept = [_wind_cache.get(k) for k in keys]
+        for k, hit in zip(keys, kept, strict=True):
+            if hit is not None:
+                _wind_cache.move_to_end(k)
+    if kept and all(hit is not None for hit in kept):
+        batch = kept[0][1]  # type: ignore[index]
+        if len(batch) == len(seeds) and all(h[1] is batch and h[2] == i for i, h in enumerate(kept)):  # type: ignore[index]
+            return batch  # the very batch drawn before, seed for seed
+    todo = list(dict.fromkeys(s for s, hit in zip(seeds, kept, strict=True) if hit is None))
+    fresh = _draw_dryden(spec, times, todo, threads) if todo else None
+    if fresh is not None and len(todo) == len(seeds):
+        out = fresh  # every seed new and distinct: the draw is the batch
+    else:
+        out = np.empty((len(seeds), n, 3))
+        at = {s: i for i, s in enumerate(todo)}
+        for i, (s, hit) in enumerate(zip(seeds, kept, strict=True)):
+            out[i] = hit[0] if hit is not None else fresh[at[s]]  # type: ignore[index]
+    out.setflags(write=False)
+    if fresh is not None:
+        _keep_winds(spec, n, dt, todo, fresh)
+    return out
 
-    def draw(i: int) -> None:
-        out[i] = spec.speed * wind_shape(spec, times, np.random.default_rng(seeds[i]))
 
-    if threads <= 1 or len(seeds) < 2 or spec.model != "dryden":
-        for i in range(len(seeds)):
-            draw(i)
+#: bytes of Dryden draws kept between calls (a 40 s seed at 10 ms is 96 kB; 1,000 of them 96 MB)
+WIND_CACHE_BYTES = 256 * 2**20
+#: seeds drawn together: their noise, filtered rows and winds stay in one core's cache
+_DRAW_CHUNK = 8
+
+_Kept = tuple[NDArray[np.float64], NDArray[np.float64], int]
+#: (spec, n, dt, seed) -> (that seed's wind, read-only; the batch it is row i of; i)
+_wind_cache: OrderedDict[tuple[WindSpec, int, float, int], _Kept] = OrderedDict()
+_wind_cache_bytes = 0
+_wind_lock = threading.Lock()
+
+
+def clear_wind_cache() -> None:
+    """Forget every kept Dryden draw: the next draw of any seed is a cold one."""
+    global _wind_cache_bytes
+    with _wind_lock:
+        _wind_cache.clear()
+        _wind_cache_bytes = 0
+
+
+def _keep_winds(spec: WindSpec, n: int, dt: float, seeds: list[int], drawn: NDArray[np.float64]) -> None:
+    """Keep seed i's draw, ``drawn[i]`` (read-only; the batch stays in memory while one of its rows is kept)."""
+    global _wind_cache_bytes
+    drawn.setflags(write=False)
+    with _wind_lock:
+        for i, s in enumerate(seeds):
+            key = (spec, n, dt, s)
+            if key not in _wind_cache:
+                _wind_cache_bytes += drawn[i].nbytes
+            _wind_cache[key] = (drawn[i], drawn, i)
+            _wind_cache.move_to_end(key)
+        while _wind_cache_bytes > WIND_CACHE_BYTES and _wind_cache:
+            _wind_cache_bytes -= _wind_cache.popitem(last=False)[1][0].nbytes
+
+
+def _draw_dryden(
+    spec: WindSpec, times: NDArray[np.float64], seeds: list[int], threads: int
+) -> NDArray[np.float64]:
+    """Dryden winds (S, n, 3) m/s of ``seeds``: ``speed *`` :func:`wind_shape`, many seeds at once.
+
+    Per seed, one ``standard_normal`` call draws what :func:`_dryden_unit` draws in
+    six (a Generator's normals do not depend on how the calls split them); each
+    axis filters every seed's row in one ``lfilter`` call, and the mixing into
+    the wind frame is wind_shape's, elementwise in the same order.
+    """
+    from scipy import signal  # imported here: it costs ~0.3 s and only Dryden needs it
+
+    n = times.size
+    dt = float(times[1] - times[0]) if n > 1 else 0.01
+    airspeed = 5.0  # _dryden_unit's default
+    ls = spec.length_scale
+    filters = [_dryden_filter(axis, s / airspeed, dt) for axis, s in enumerate((ls, ls, ls / 4.0))]
+    spans, at = [], 0
+    for _, _, state_sqrt, _ in filters:  # the order _dryden_unit draws them in
+        k = state_sqrt.shape[1]
+        spans.append((at, at + k, at + k + n))
+        at += k + n
+    d = math.radians(spec.direction_deg)
+    along = np.array([math.cos(d), math.sin(d), 0.0])
+    frame = (along, np.array([-along[1], along[0], 0.0]), np.array([0.0, 0.0, 1.0]))
+    out = np.empty((len(seeds), n, 3))
+
+    def chunk(a: int) -> None:
+        m = min(len(seeds), a + _DRAW_CHUNK) - a
+        noise = np.empty((m, at))
+        for j in range(m):
+            np.random.default_rng(seeds[a + j]).standard_normal(out=noise[j])
+        turb = []
+        for (b_f, a_f, state_sqrt, sigma), (z0, x0, x1) in zip(filters, spans, strict=True):
+            zi = np.stack([state_sqrt @ noise[j, z0:x0].copy() for j in range(m)])
+            y, _ = signal.lfilter(b_f, a_f, noise[:, x0:x1], axis=-1, zi=zi)
+            turb.append(np.divide(y, sigma, out=y))
+        # wind_shape's speed * (along + turbulence * (t0 along + t1 lateral + t2 up)), per component
+        # (long rows for numpy; the same operations on the same operands, left to right)
+        v, w = np.empty((m, n)), np.empty((m, n))
+        for c in range(3):
+            np.multiply(turb[0], frame[0][c], out=v)
+            np.multiply(turb[1], frame[1][c], out=w)
+            np.add(v, w, out=v)
+            np.multiply(turb[2], frame[2][c], out=w)
+            np.add(v, w, out=v)
+            np.multiply(v, spec.turbulence, out=v)
+            np.add(v, along[c], out=v)
+            np.multiply(v, spec.speed, out=v)
+            out[a : a + m, :, c] = v
+
+    starts = range(0, len(seeds), _DRAW_CHUNK)
+    if threads <= 1 or len(starts) < 2:
+        for a in starts:
+            chunk(a)
     else:
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="stviz-wind") as pool:
-            list(pool.map(draw, range(len(seeds))))
+        with ThreadPoolExecutor(
+            max_workers=min(threads, len(starts)), thread_name_prefix="stviz-wind"
+        ) as pool:
+            list(pool.map(chunk, starts))
     return out
 
 

@@ -687,6 +687,27 @@ def _in(a: Any, dtype: type = np.float64) -> NDArray[Any]:
     return np.require(a, dtype=dtype, requirements=["C", "W"])
 
 
+class _Alias:
+    """A writable ``__array_interface__`` onto ``a``'s memory, keeping ``a`` alive."""
+
+    def __init__(self, a: NDArray[Any]) -> None:
+        self.base = a
+        face = dict(a.__array_interface__)
+        face["data"] = (face["data"][0], False)
+        self.__array_interface__ = face
+
+
+def _in_shared(a: Any) -> NDArray[np.float64]:
+    """A series the compiled loop only reads (wind, matched torque), without copying a read-only one.
+
+    ``stviz.disturbance.wind_draws`` hands out its kept draws read-only; the loop
+    takes them through a writable alias of the same memory (it never writes
+    there), so a read-only series costs neither a copy nor a second compile.
+    """
+    a = np.require(a, dtype=np.float64, requirements=["C"])
+    return a if a.flags.writeable else np.asarray(_Alias(a))
+
+
 def _in_row(a: NDArray[np.float64]) -> NDArray[np.float64]:
     """An input vector as one vehicle's row (1, n)."""
     return _in(a).reshape(1, -1)
@@ -719,7 +740,8 @@ def _fly_one(
     steps, code = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
     _fly(
         _out_row(x, "x"), _out_row(cstate, "cstate"), np.full(1, ctrl_id, dtype=np.int64),
-        _in_row(G), _in_row(P), _in_row(R), _in(wind)[None], _ONE_INDEX, _in(tau)[None], _ONE_INDEX,
+        _in_row(G), _in_row(P), _in_row(R), _in_shared(wind)[None], _ONE_INDEX, _in_shared(tau)[None],
+        _ONE_INDEX,
         int(k0), int(k0), rows.shape[1], float(period), int(substeps), float(dt), 0.0, _NO_BANDS,
         rows, _NO_METRICS, steps, code,
     )  # fmt: skip
@@ -834,8 +856,8 @@ def run_batch(
     ctrl_arr = _in(np.broadcast_to(np.asarray(ctrl, dtype=np.int64), (n,)), np.int64)
     if np.any((ctrl_arr < 0) | (ctrl_arr >= len(CONTROLLERS))):
         raise ValueError(f"controller ids must be in 0..{len(CONTROLLERS) - 1}")
-    wind = _in(wind)
-    tau = _in(tau)
+    wind = _in_shared(wind)
+    tau = _in_shared(tau)
     if tau.ndim == 2:
         tau = tau[None]
         tau_idx = np.zeros(n, dtype=np.int64)

@@ -84,3 +84,96 @@ def test_a_batch_of_wind_draws_is_each_seed_drawn_alone_on_any_thread_count():
         s = DisturbanceSeries.generate(spec, MatchedSpec(), 6.0, 0.01, seed=seed)
         assert np.array_equal(one[i], s.wind_speed * s.wind_unit)
     assert not np.array_equal(one[0], one[1])
+
+
+def _one_by_one(spec, duration, period, seeds):  # type: ignore[no-untyped-def]
+    """The readable draw, a seed at a time: speed * wind_shape(spec, times, default_rng(seed))."""
+    from stviz.disturbance import sample_times, wind_shape
+
+    times = sample_times(duration, period)
+    return np.stack([spec.speed * wind_shape(spec, times, np.random.default_rng(s)) for s in seeds])
+
+
+@pytest.mark.parametrize(
+    "spec, duration, period",
+    [
+        (WindSpec(model="dryden", speed=3.0), 35.0, 0.01),
+        (
+            WindSpec(model="dryden", speed=3.0, direction_deg=30.0, turbulence=0.5, length_scale=50.0),
+            7.0,
+            0.01,
+        ),
+        (WindSpec(model="dryden", speed=6.0, direction_deg=-135.0, length_scale=800.0), 12.345, 0.02),
+        (WindSpec(model="dryden", speed=0.0, turbulence=5.0), 0.0, 0.01),
+        (WindSpec(model="gust", speed=6.0), 20.0, 0.01),
+    ],
+)
+def test_a_batch_draws_every_seed_bit_for_bit_as_the_readable_draw(spec, duration, period):
+    """Many seeds at once (chunks, threads, kept draws) give each seed's wind_shape draw, to the last bit."""
+    from stviz.disturbance import clear_wind_cache, wind_draws
+
+    seeds = [3, 0, 17, 2**40 + 1, *range(100, 121), 3]  # a repeat, more than one chunk
+    want = _one_by_one(spec, duration, period, seeds)
+    clear_wind_cache()
+    for threads in (1, 2, 3):
+        got = wind_draws(spec, duration, period, seeds, threads=threads)
+        assert got.view(np.uint64).tobytes() == want.view(np.uint64).tobytes(), threads
+        clear_wind_cache()
+    # kept draws, alone and mixed with new seeds in another order
+    wind_draws(spec, duration, period, seeds[5:12])
+    mixed = [seeds[8], 999, *seeds[:6], 998]
+    got = wind_draws(spec, duration, period, mixed, threads=2)
+    assert np.array_equal(got.view(np.uint64), _one_by_one(spec, duration, period, mixed).view(np.uint64))
+
+
+def test_a_drawn_batch_is_kept_read_only_and_handed_out_again():
+    from stviz import disturbance as D
+
+    spec = WindSpec(model="dryden", speed=3.0)
+    D.clear_wind_cache()
+    a = D.wind_draws(spec, 10.0, 0.01, [1, 2, 3])
+    assert not a.flags.writeable
+    with pytest.raises(ValueError):
+        a[0, 0, 0] = 1.0
+    assert D.wind_draws(spec, 10.0, 0.01, [1, 2, 3]) is a  # the same seeds: no new draw, no copy
+    b = D.wind_draws(spec, 10.0, 0.01, [3, 1])  # kept rows, copied into a new batch
+    assert np.array_equal(b, a[[2, 0]]) and b is not a
+    # a speed or a duration of its own is a draw of its own, and L only scales the same gusts
+    c = D.wind_draws(WindSpec(model="dryden", speed=6.0), 10.0, 0.01, [1, 2, 3])
+    assert np.array_equal(c, 2.0 * a)  # x2 is exact: 6 x == 2 (3 x) to the last bit
+    assert D.wind_draws(spec, 12.0, 0.01, [1]).shape == (1, 1202, 3)
+    D.clear_wind_cache()
+    assert D.wind_draws(spec, 10.0, 0.01, [1, 2, 3]) is not a
+
+
+def test_kept_draws_stay_within_their_memory_bound(monkeypatch):
+    from stviz import disturbance as D
+
+    spec = WindSpec(model="dryden", speed=3.0)
+    D.clear_wind_cache()
+    one = D.wind_draws(spec, 10.0, 0.01, [1])[0].nbytes
+    monkeypatch.setattr(D, "WIND_CACHE_BYTES", 3 * one)
+    D.wind_draws(spec, 10.0, 0.01, [1, 2, 3, 4, 5])
+    assert len(D._wind_cache) == 3 and D._wind_cache_bytes == 3 * one  # the least recently used went first
+    assert {k[-1] for k in D._wind_cache} == {3, 4, 5}
+    D.clear_wind_cache()
+
+
+def test_a_kept_read_only_wind_flies_as_a_fresh_copy_without_a_second_compile():
+    from stviz import kernel as K
+    from stviz.disturbance import wind_draws
+    from stviz.presets import load_preset
+
+    p = load_preset("paper-outdoor", ["sim.duration=3"])
+    spec = K.batch_from_preset(p, ["super-twisting", "pid"], seeds=[1, 2])
+    assert not spec.wind.flags.writeable
+    assert np.array_equal(spec.wind, wind_draws(p.wind, 3.0, p.sim.control_period, [1, 2]))
+    kept = spec.wind
+    spec.wind = kept.copy()  # writable
+    fresh = spec.run(1.0)
+    compiled = len(getattr(K._fly, "signatures", ()))
+    spec.wind = kept
+    again = spec.run(1.0)
+    assert np.array_equal(again.metrics, fresh.metrics, equal_nan=True)
+    assert np.array_equal(again.final_state, fresh.final_state)
+    assert len(getattr(K._fly, "signatures", ())) == compiled  # read-only flies the same specialisation
