@@ -8,7 +8,6 @@ gains; the heat maps say whose gains they are.
 from __future__ import annotations
 
 import tempfile
-import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from stviz.app.background import BackgroundJob
 from stviz.control import REGISTRY
 from stviz.errors import UserError
 from stviz.presets import Preset
@@ -40,7 +40,7 @@ class EnvelopePanel:
     ) -> None:
         self.server, self._preset, self._notify = server, preset, notify
         self.result: Any = None
-        self._busy = threading.Lock()
+        self._job = BackgroundJob(self._envelope, "an envelope", notify)
         gui = server.gui
         self.folder = gui.add_folder("Disturbance envelope", expand_by_default=False)
         labels = list(KEYS)
@@ -86,21 +86,11 @@ class EnvelopePanel:
         return grid
 
     def _start(self) -> None:
-        if not self._busy.acquire(blocking=False):
-            self._notify("warning", "an envelope is already running")
-            return
-        threading.Thread(target=self._run, daemon=True, name="stviz-envelope").start()
+        self._job.start()
 
     def run_now(self) -> Any:
         """Run with the panel's settings in this thread (the button runs it in another)."""
-        with self._busy:
-            return self._envelope()
-
-    def _run(self) -> None:
-        try:
-            self._envelope()
-        finally:
-            self._busy.release()
+        return self._job.run_now()
 
     def _envelope(self) -> Any:
         from stviz.sweep.envelope import run_envelope

@@ -8,7 +8,6 @@ running dashboard as a preset.
 from __future__ import annotations
 
 import tempfile
-import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from stviz.app.background import BackgroundJob
 from stviz.errors import UserError
 from stviz.presets import Preset
 
@@ -41,7 +41,7 @@ class SweepPanel:
             notify,
         )
         self.result: Any = None
-        self._busy = threading.Lock()
+        self._job = BackgroundJob(self._sweep, "a sweep", notify)
         self._cells: list[Any] = []
         gui = server.gui
         self.folder = gui.add_folder("Sweep", expand_by_default=False)
@@ -83,21 +83,11 @@ class SweepPanel:
         return grid
 
     def _start(self) -> None:
-        if not self._busy.acquire(blocking=False):
-            self._notify("warning", "a sweep is already running")
-            return
-        threading.Thread(target=self._run, daemon=True, name="stviz-sweep").start()
+        self._job.start()
 
     def run_now(self) -> Any:
-        """Run the sweep with the panel's settings in this thread (the button runs it in another)."""
-        with self._busy:
-            return self._sweep()
-
-    def _run(self) -> None:
-        try:
-            self._sweep()
-        finally:
-            self._busy.release()
+        """Run with the panel's settings in this thread (the button runs it in another)."""
+        return self._job.run_now()
 
     def _sweep(self) -> Any:
         from stviz.sweep import run_sweep

@@ -6,12 +6,12 @@ ticked controller gets the same optimizer, budget, seeds, cost and limits.
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
 from typing import Any
 
 import viser
 
+from stviz.app.background import BackgroundJob
 from stviz.control import REGISTRY
 from stviz.errors import UserError
 from stviz.presets import Preset
@@ -29,7 +29,7 @@ class TunePanel:
     ) -> None:
         self.server, self._preset, self._load, self._notify = server, preset, load, notify
         self.report: Any = None
-        self._busy = threading.Lock()
+        self._job = BackgroundJob(self._tune, "tuning", notify)
         self._loaders: list[Any] = []
         gui = server.gui
         self.folder = gui.add_folder("Tune fairly", expand_by_default=False)
@@ -63,21 +63,11 @@ class TunePanel:
             self.load_folder = gui.add_folder("Load a tuned controller", visible=False)
 
     def _start(self) -> None:
-        if not self._busy.acquire(blocking=False):
-            self._notify("warning", "tuning is already running")
-            return
-        threading.Thread(target=self._run, daemon=True, name="stviz-tune").start()
+        self._job.start()
 
     def run_now(self) -> Any:
-        """Tune with the panel's settings in this thread (the button runs it in another)."""
-        with self._busy:
-            return self._tune()
-
-    def _run(self) -> None:
-        try:
-            self._tune()
-        finally:
-            self._busy.release()
+        """Run with the panel's settings in this thread (the button runs it in another)."""
+        return self._job.run_now()
 
     def _tune(self) -> Any:
         from stviz.sweep.tune import Limits, tune

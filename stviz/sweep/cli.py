@@ -121,17 +121,13 @@ def main(args: argparse.Namespace) -> int:
         return _envelope_main(args, preset, grid, names, seeds, metrics_from)
 
     client = connect(args.dask) if args.dask else None
-    bar = ProgressBar("sweep", "vehicle")
-
-    def progress(done: int, total: int) -> None:
-        if done == 0:  # run_sweep has checked everything and starts flying: a typo got one line, not two
-            announce_compile()
-        bar(done, total)
+    # run_sweep reports 0 once it has checked everything and starts flying: a typo got one line, not two
+    bar = ProgressBar("sweep", "vehicle", on_start=announce_compile)
 
     try:
         result = run_sweep(
             preset, grid, seeds, args.controller, args.axis, args.metric, metrics_from,
-            client=client, progress=progress, source=args.preset, base_overrides=list(args.overrides),
+            client=client, progress=bar, source=args.preset, base_overrides=list(args.overrides),
         )  # fmt: skip
     finally:
         bar.close()
@@ -224,16 +220,11 @@ def _envelope_main(
         if not gains_from:
             raise SweepError(f"--tuned: {args.tuned} holds none of {', '.join(n + '.toml' for n in names)}")
     client = connect(args.dask) if args.dask else None
-    bar = ProgressBar("sweep", "vehicle")
-
-    def progress(done: int, total: int) -> None:
-        if done == 0:
-            announce_compile()
-        bar(done, total)
+    bar = ProgressBar("sweep", "vehicle", on_start=announce_compile)
 
     try:
         env = run_envelope(
-            preset, grid, names, seeds, args.metric, metrics_from, client, progress, gains_from,
+            preset, grid, names, seeds, args.metric, metrics_from, client, bar, gains_from,
             source=args.preset, base_overrides=list(args.overrides),
         )  # fmt: skip
     finally:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import sys
 import threading
+from collections.abc import Callable
 from typing import Any
 
 from stviz.errors import UserError
@@ -70,8 +71,11 @@ def _fmt(v: float) -> str:
 class ProgressBar:
     """A tqdm bar on a terminal's stderr (a plain counter without tqdm); silent otherwise."""
 
-    def __init__(self, desc: str, unit: str, stream: Any = None) -> None:
-        self.desc, self.unit = desc, unit
+    def __init__(
+        self, desc: str, unit: str, stream: Any = None, on_start: Callable[[], None] | None = None
+    ) -> None:
+        """``on_start`` runs at the first report of 0 done: the work has checked its input and starts."""
+        self.desc, self.unit, self.on_start = desc, unit, on_start
         self.stream = stream if stream is not None else sys.stderr
         try:
             self.tty = bool(self.stream.isatty())
@@ -81,6 +85,9 @@ class ProgressBar:
         self.counter = False
 
     def __call__(self, done: int, total: int) -> None:
+        if done == 0 and self.on_start is not None:
+            self.on_start()
+            self.on_start = None
         if not self.tty:
             return
         if self.bar is None and not self.counter:
