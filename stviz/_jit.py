@@ -28,10 +28,15 @@ JIT_ACTIVE = _numba is not None
 
 
 def njit(func: F) -> F:
-    """Compile ``func`` with numba (cached, no Python fallback) when available."""
+    """Compile ``func`` with numba (cached, no Python fallback) when available.
+
+    No C-callable (``cfunc``) wrapper: these functions are called from Python and
+    from compiled code, never through a C function pointer, and building the
+    wrapper is compile time every first run pays.
+    """
     if _numba is None:
         return func
-    return _numba.njit(cache=True, fastmath=False, nogil=True)(func)  # type: ignore[no-any-return]
+    return _numba.njit(cache=True, fastmath=False, nogil=True, no_cfunc_wrapper=True)(func)  # type: ignore[no-any-return]
 
 
 def kernel_deps_digest() -> str:

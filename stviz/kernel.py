@@ -135,19 +135,33 @@ if JIT_ACTIVE:
 
     _drop_stale_cache()
 
+    # no C-callable (cfunc) wrapper: nothing calls the kernel through a C pointer, and each
+    # wrapper is compile time the first run after install pays
+    _OPTIONS = {
+        "cache": True,
+        "fastmath": False,
+        "nogil": True,
+        "error_model": "numpy",
+        "no_cfunc_wrapper": True,
+    }
+
     def _kjit(func: Any) -> Any:
-        return numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")(func)
+        return numba.njit(**_OPTIONS)(func)
+
+    def _kjit_inner(func: Any) -> Any:
+        # called from the compiled loop only: no Python wrapper to build either
+        return numba.njit(**_OPTIONS, no_cpython_wrapper=True)(func)
 
     def _kjit_inline(func: Any) -> Any:
         # inlined into compiled callers: a call costs two atomic reference counts per array argument
-        return numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")(func)
+        return numba.njit(**_OPTIONS, inline="always")(func)
 
 else:  # pragma: no cover - exercised with STVIZ_JIT=0
 
     def _kjit(func: Any) -> Any:
         return func
 
-    _kjit_inline = _kjit
+    _kjit_inline = _kjit_inner = _kjit
 
 
 # --- controller ids -------------------------------------------------------------
@@ -459,7 +473,7 @@ _A_MAXANG = 12
 _A_SIZE = 13
 
 
-@_kjit
+@_kjit_inner
 def _acc_reset(acc: NDArray[np.float64]) -> None:
     for i in range(_A_SIZE):
         acc[i] = 0.0
@@ -502,7 +516,7 @@ def _accumulate(
     acc[_A_N] = n + 1.0
 
 
-@_kjit
+@_kjit_inner
 def _finish(acc: NDArray[np.float64], out: NDArray[np.float64]) -> None:
     """Metrics (N_METRICS,) from one axis's sums; NaN where axis_metrics gives NaN or None."""
     n = acc[_A_N]
