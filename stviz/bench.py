@@ -15,7 +15,14 @@ machine code already loaded):
   (Dryden wind), each with its own L per axis and its own wind seed, in one
   ``BatchSpec.run``: simulated vehicle-seconds per wall second (median of 3).
   ``batch_end_to_end_vehicle_seconds_per_s`` also counts building the batch
-  (``batch_from_preset``: drawing the 1,000 winds).
+  (``batch_setup_s``: ``batch_from_preset`` with no wind kept from before, so
+  drawing the 1,000 winds cold); ``batch_setup_kept_s`` is the same build when
+  the winds were drawn before (``stviz.disturbance`` keeps them), and
+  ``batch_end_to_end_kept_vehicle_seconds_per_s`` the end-to-end figure with it.
+- ``tune_s``: ``stviz tune`` on ``paper-sim`` for pid and super-twisting at a
+  budget of 10,000 flights each (one wind seed, the command's defaults);
+  ``tune_kernel_s`` is the part spent in the batch kernel (one call per
+  generation), the rest is the optimizer and the cost bookkeeping.
 - ``preview_ms``: the dashboard's preview after a gain change: the changed
   preset (``with_fields``), a 40 s ``paper-sim`` run through the kernel and the
   (n, 3) path the scene draws.
@@ -43,7 +50,17 @@ from typing import Any
 from stviz.errors import UserError
 
 #: the keys ``--json`` always has (positive numbers)
-REQUIRED = ("single_run_ms", "realtime_factor", "batch_vehicle_seconds_per_s", "preview_ms", "compile_s")
+REQUIRED = (
+    "single_run_ms",
+    "realtime_factor",
+    "batch_vehicle_seconds_per_s",
+    "batch_end_to_end_vehicle_seconds_per_s",
+    "preview_ms",
+    "compile_s",
+    "tune_s",
+)
+TUNE_BUDGET = 10_000  #: flights per controller of the tune figure
+TUNE_CONTROLLERS = ("pid", "super-twisting")
 SINGLE_S = 35.0  #: simulated seconds of a single run and of each batch vehicle
 COMPILING = "compiling the kernel (first run after install, a few seconds)…"
 
@@ -174,6 +191,37 @@ def _process_run(log: Callable[[str], None]) -> tuple[float | None, str]:
     return times[1], "python -m stviz run --preset paper-sim, second of two runs"
 
 
+def _time_tune(preset: Any, budget: int) -> dict[str, Any]:
+    """Wall time of ``stviz tune`` for :data:`TUNE_CONTROLLERS` at ``budget``, and the kernel's share."""
+    from stviz.sweep import tune as T
+
+    kernel = {"s": 0.0, "calls": 0}
+    fly = T.fly_population
+
+    def timed(*args: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return fly(*args)
+        finally:
+            kernel["s"] += time.perf_counter() - t0
+            kernel["calls"] += 1
+
+    T.fly_population = timed  # type: ignore[assignment]
+    try:
+        t0 = time.perf_counter()
+        report = T.tune(preset, list(TUNE_CONTROLLERS), budget=budget)
+        wall = time.perf_counter() - t0
+    finally:
+        T.fly_population = fly  # type: ignore[assignment]
+    return {
+        "tune_s": wall,
+        "tune_kernel_s": kernel["s"],
+        "tune_generations": kernel["calls"],
+        "tune_budget": budget,
+        "tune_flights": sum(r.flights for r in report.results.values()),
+    }
+
+
 def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Measure every figure; ``quick`` uses fewer repeats and vehicles (for tests). Returns a JSON-able dict."""
     say = log or (lambda text: print(text, file=sys.stderr, flush=True))
@@ -264,17 +312,31 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
         )
         for lx, ly in rng.uniform(2.0, 20.0, size=(n_vehicles, 2))
     ]
-    setups, runs = [], []
-    for _ in range(sim_repeats):
-        t0 = time.perf_counter()
-        spec = K.batch_from_preset(
+    from stviz.disturbance import clear_wind_cache
+
+    def build() -> Any:
+        return K.batch_from_preset(
             pb, "super-twisting", variants, seeds=list(range(1, n_vehicles + 1)), grid=False
         )
+
+    setups, kept, runs = [], [], []
+    for _ in range(sim_repeats):
+        clear_wind_cache()  # what a batch of new seeds pays: every wind drawn now
+        t0 = time.perf_counter()
+        spec = build()
         setups.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         res = spec.run(metrics_from=0.0)
         runs.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        build()  # the same seeds again: the kept draws
+        kept.append(time.perf_counter() - t0)
+    clear_wind_cache()
     out["batch_setup_s"] = statistics.median(setups)
+    out["batch_setup_kept_s"] = statistics.median(kept)
+    notes["batch_setup_kept_s"] = (
+        "the same batch built again: its winds were kept (stviz.disturbance.wind_draws)"
+    )
     batch_s = statistics.median(runs)
     flown = float(np.sum(np.where(np.isnan(res.div_time), spec.n_steps * spec.period, res.div_time)))
     out["batch_s"] = batch_s
@@ -288,8 +350,22 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
         f"threads, median of {sim_repeats}; seconds actually flown / wall seconds"
     )
     out["batch_end_to_end_vehicle_seconds_per_s"] = flown / (batch_s + out["batch_setup_s"])
+    out["batch_end_to_end_kept_vehicle_seconds_per_s"] = flown / (batch_s + out["batch_setup_kept_s"])
+    notes["batch_end_to_end_kept_vehicle_seconds_per_s"] = (
+        "the same with batch_setup_kept_s: a batch whose winds were drawn before (tune, sweeps, a rerun)"
+    )
     notes["batch_end_to_end_vehicle_seconds_per_s"] = (
-        "the same, counting batch_setup_s too (drawing the 1000 Dryden winds and packing the arrays)"
+        f"the same, counting batch_setup_s too (drawing the {n_vehicles} Dryden winds cold and packing the arrays)"
+    )
+
+    # --- stviz tune ----------------------------------------------------------------------
+    budget = 300 if quick else TUNE_BUDGET
+    say(f"timing stviz tune ({', '.join(TUNE_CONTROLLERS)}, {budget} flights each)…")
+    out.update(_time_tune(load_preset("paper-sim"), budget))
+    notes["tune_s"] = (
+        f"stviz tune --preset paper-sim --controller {','.join(TUNE_CONTROLLERS)} --budget {budget} "
+        f"(1 seed, metrics from 20 s): {out['tune_flights']} flights, {out['tune_kernel_s']:.1f} s of it "
+        f"in the batch kernel ({out['tune_generations']} calls, one per generation), the rest the optimizer"
     )
 
     # --- the dashboard's preview ------------------------------------------------------------
@@ -350,13 +426,20 @@ def format_report(r: dict[str, Any]) -> str:
             "batch_vehicle_seconds_per_s",
             f"{r['batch_vehicle_seconds_per_s']:.0f}",
             f"{notes['batch_vehicle_seconds_per_s']}; run {r['batch_s']:.2f} s, "
-            f"setup {r['batch_setup_s']:.2f} s, {r['batch_diverged']} diverged",
+            f"setup {r['batch_setup_s']:.3f} s ({r['batch_setup_kept_s']:.3f} s with the winds kept), "
+            f"{r['batch_diverged']} diverged",
         ),
         (
             "batch_end_to_end_vehicle_seconds_per_s",
             f"{r['batch_end_to_end_vehicle_seconds_per_s']:.0f}",
             notes["batch_end_to_end_vehicle_seconds_per_s"],
         ),
+        (
+            "batch_end_to_end_kept_vehicle_seconds_per_s",
+            f"{r['batch_end_to_end_kept_vehicle_seconds_per_s']:.0f}",
+            notes["batch_end_to_end_kept_vehicle_seconds_per_s"],
+        ),
+        ("tune_s", f"{r['tune_s']:.1f} s", notes["tune_s"]),
         ("preview_ms", f"{r['preview_ms']:.1f} ms", notes["preview_ms"]),
         (
             "run_process_s",

@@ -39,6 +39,12 @@ def test_bench_json_has_every_figure_and_prints_them(capsys):
     assert result["single_run_ms"] == max(result["single_run_ms_by_controller"].values())
     assert result["batch_vehicles"] == 1000 and result["batch_diverged"] == 0
     assert 0 < result["batch_end_to_end_vehicle_seconds_per_s"] <= result["batch_vehicle_seconds_per_s"]
+    assert result["batch_setup_s"] > 0 and result["batch_setup_kept_s"] > 0
+    # the tune figure: 10,000 flights for each of pid and super-twisting, one kernel call per generation
+    assert result["tune_budget"] == bench.TUNE_BUDGET == 10_000
+    assert 0.9 * 2 * 10_000 <= result["tune_flights"] <= 2 * 10_000
+    assert 0 < result["tune_kernel_s"] <= result["tune_s"]
+    assert result["tune_generations"] >= 2 * 4
     assert result["run_process_s"] is None or result["run_process_s"] > 0
     m = result["machine"]
     assert m["lanes"] == 8 and m["batch_threads"] >= 1
