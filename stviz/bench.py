@@ -18,7 +18,9 @@ machine code already loaded):
   (``batch_setup_s``: ``batch_from_preset`` with no wind kept from before, so
   drawing the 1,000 winds cold); ``batch_setup_kept_s`` is the same build when
   the winds were drawn before (``stviz.disturbance`` keeps them), and
-  ``batch_end_to_end_kept_vehicle_seconds_per_s`` the end-to-end figure with it.
+  ``batch_end_to_end_kept_vehicle_seconds_per_s`` the end-to-end figure with it;
+  ``batch_setup_normals_s`` is the floor of the cold set-up: the 1,000 seeds'
+  normal draws alone, on one thread.
 - ``tune_s``: ``stviz tune`` on ``paper-sim`` for pid and super-twisting at a
   budget of 10,000 flights each (one wind seed, the command's defaults);
   ``tune_kernel_s`` is the part spent in the batch kernel (one call per
@@ -332,6 +334,16 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
         build()  # the same seeds again: the kept draws
         kept.append(time.perf_counter() - t0)
     clear_wind_cache()
+    # what bounds the cold set-up: the normals a Dryden draw needs (3 axes x n samples, plus its
+    # initial state), drawn alone on one thread
+    noise = np.empty(3 * spec.wind.shape[1] + 5)
+    t0 = time.perf_counter()
+    for seed in range(1, n_vehicles + 1):
+        np.random.default_rng(seed).standard_normal(out=noise)
+    out["batch_setup_normals_s"] = time.perf_counter() - t0
+    notes["batch_setup_normals_s"] = (
+        f"the {n_vehicles} seeds' normal draws alone, one thread: the floor of batch_setup_s"
+    )
     out["batch_setup_s"] = statistics.median(setups)
     out["batch_setup_kept_s"] = statistics.median(kept)
     notes["batch_setup_kept_s"] = (
@@ -426,7 +438,8 @@ def format_report(r: dict[str, Any]) -> str:
             "batch_vehicle_seconds_per_s",
             f"{r['batch_vehicle_seconds_per_s']:.0f}",
             f"{notes['batch_vehicle_seconds_per_s']}; run {r['batch_s']:.2f} s, "
-            f"setup {r['batch_setup_s']:.3f} s ({r['batch_setup_kept_s']:.3f} s with the winds kept), "
+            f"setup {r['batch_setup_s']:.3f} s (its normals alone {r['batch_setup_normals_s']:.3f} s; "
+            f"{r['batch_setup_kept_s']:.3f} s with the winds kept), "
             f"{r['batch_diverged']} diverged",
         ),
         (
