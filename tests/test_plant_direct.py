@@ -52,13 +52,14 @@ from stviz.model import (
 ZERO3 = np.zeros(3)
 G = 9.81
 
-#: a unit quaternion with every component non-zero: 0.49 + 0.01 + 0.25 + 0.25 = 1
-Q = (0.7, 0.1, 0.5, 0.5)
-#: its rotation matrix, entry by entry from R(q) (w, x, y, z) = (0.7, 0.1, 0.5, 0.5):
-#: R00 = 1 - 2(y^2 + z^2) = 0,     R01 = 2(xy - wz) = -0.6,  R02 = 2(xz + wy) = 0.8
-#: R10 = 2(xy + wz) = 0.8,         R11 = 1 - 2(x^2 + z^2) = 0.48, R12 = 2(yz - wx) = 0.36
-#: R20 = 2(xz - wy) = -0.6,        R21 = 2(yz + wx) = 0.64,  R22 = 1 - 2(x^2 + y^2) = 0.48
-R_Q = np.array([[0.0, -0.6, 0.8], [0.8, 0.48, 0.36], [-0.6, 0.64, 0.48]])
+#: a unit quaternion with four different non-zero components (so that no two can be
+#: swapped unseen): (w, x, y, z) = (6, 2, 4, 5)/9, 36 + 4 + 16 + 25 = 81
+Q = (6 / 9, 2 / 9, 4 / 9, 5 / 9)
+#: its rotation matrix, entry by entry from R(q), in 81ths:
+#: R00 = 81 - 2(y^2 + z^2) = 81 - 82 = -1, R01 = 2(xy - wz) = 2(8 - 30) = -44, R02 = 2(xz + wy) = 2(10 + 24) = 68
+#: R10 = 2(xy + wz) = 2(8 + 30) = 76,     R11 = 81 - 2(x^2 + z^2) = 81 - 58 = 23, R12 = 2(yz - wx) = 2(20 - 12) = 16
+#: R20 = 2(xz - wy) = 2(10 - 24) = -28,   R21 = 2(yz + wx) = 2(20 + 12) = 64, R22 = 81 - 2(x^2 + y^2) = 81 - 40 = 41
+R_Q = np.array([[-1.0, -44.0, 68.0], [76.0, 23.0, 16.0], [-28.0, 64.0, 41.0]]) / 81
 
 
 def params(**kw: object) -> VehicleParams:
@@ -131,10 +132,11 @@ def test_default_vehicle_is_the_papers_mass():
 
 # --- rotors: wrench and mixing (eq 4, plus configuration) ---------------------------
 def test_rotor_wrench_is_eq4_with_the_plus_configuration_yaw_row():
-    # f = (2, 2.5, 3, 1), arm 0.2, d 0.01:
-    # u = 8.5; tau_x = l (f3 - f1) = 0.2; tau_y = l (f2 - f4) = 0.3; tau_z = d ((f1 + f3) - (f2 + f4)) = 0.015
-    u, tx, ty, tz = rotor_wrench(2.0, 2.5, 3.0, 1.0, params().as_array())
-    assert (u, tx, ty, tz) == pytest.approx((8.5, 0.2, 0.3, 0.015))
+    # f = (2, 3, 3.5, 1), arm 0.2, d 0.01 (no difference is 1, so l * diff and l / diff differ):
+    # u = 9.5; tau_x = l (f3 - f1) = 0.2 * 1.5 = 0.3; tau_y = l (f2 - f4) = 0.2 * 2 = 0.4;
+    # tau_z = d ((f1 + f3) - (f2 + f4)) = 0.01 * (5.5 - 4) = 0.015
+    u, tx, ty, tz = rotor_wrench(2.0, 3.0, 3.5, 1.0, params().as_array())
+    assert (u, tx, ty, tz) == pytest.approx((9.5, 0.3, 0.4, 0.015))
 
 
 # thrust 10, tau = (0.09, -0.045, 0.016), arm 0.225, d 0.016:
@@ -196,16 +198,16 @@ def test_gravity_pulls_down_at_g_without_thrust():
 
 
 def test_thrust_acts_along_body_z():
-    # rotors 2.5 N each: u = 10 N; body z in world = third column of R(Q) = (0.8, 0.36, 0.48);
-    # a = u/m bz - g e_z = 8 * (0.8, 0.36, 0.48) - (0, 0, 9.81) = (6.4, 2.88, 3.84 - 9.81)
+    # rotors 2.5 N each: u = 10 N; body z in world = third column of R(Q) = (68, 16, 41)/81;
+    # a = u/m bz - g e_z = 8 * (68, 16, 41)/81 - (0, 0, 9.81) = (544, 128, 328)/81 - (0, 0, 9.81)
     out = xdot(state(quat=Q, rotors=(2.5, 2.5, 2.5, 2.5)), params())
-    assert out[3:6] == pytest.approx([6.4, 2.88, -5.97])
+    assert out[3:6] == pytest.approx([544 / 81, 128 / 81, 328 / 81 - 9.81])
 
 
 def test_thrust_direction_does_not_depend_on_the_quaternion_norm():
-    # 2 Q is the same attitude: (1.4, 0.2, 1.0, 1.0), |2Q|^2 = 4
+    # 2 Q = (12, 4, 8, 10)/9 is the same attitude, |2Q|^2 = 4
     out = xdot(state(quat=tuple(2 * c for c in Q), rotors=(2.5, 2.5, 2.5, 2.5)), params())
-    assert out[3:6] == pytest.approx([6.4, 2.88, -5.97])
+    assert out[3:6] == pytest.approx([544 / 81, 128 / 81, 328 / 81 - 9.81])
 
 
 def test_thrust_is_the_sum_of_the_rotor_states_not_the_command():
@@ -233,20 +235,20 @@ def test_gyroscopic_term_is_minus_omega_cross_j_omega():
 
 
 def test_rotor_and_matched_torques_enter_j_omega_dot():
-    # rotors (2, 2.5, 3, 1): tau = (0.2, 0.3, 0.015) (see the wrench test);
-    # disturbance (0.01, -0.02, 0.005): w' = ((0.2 + 0.01)/0.01, (0.3 - 0.02)/0.02, (0.015 + 0.005)/0.04)
-    out = xdot(state(rotors=(2.0, 2.5, 3.0, 1.0)), params(), tau=(0.01, -0.02, 0.005))
-    assert out[10:13] == pytest.approx([21.0, 14.0, 0.5])
+    # rotors (2, 3, 3.5, 1): tau = (0.3, 0.4, 0.015) (see the wrench test);
+    # disturbance (0.01, -0.02, 0.005): w' = ((0.3 + 0.01)/0.01, (0.4 - 0.02)/0.02, (0.015 + 0.005)/0.04)
+    out = xdot(state(rotors=(2.0, 3.0, 3.5, 1.0)), params(), tau=(0.01, -0.02, 0.005))
+    assert out[10:13] == pytest.approx([31.0, 19.0, 0.5])
 
 
 def test_quaternion_rate_is_half_q_times_omega():
-    # q' = 1/2 q (x) (0, w), q = (0.7, 0.1, 0.5, 0.5), w = (1, 2, 3):
-    # w: -(0.1*1 + 0.5*2 + 0.5*3) / 2 = -2.6 / 2 = -1.3
-    # x: (0.7*1 + 0.5*3 - 0.5*2) / 2 = 1.2 / 2 = 0.6
-    # y: (0.7*2 - 0.1*3 + 0.5*1) / 2 = 1.6 / 2 = 0.8
-    # z: (0.7*3 + 0.1*2 - 0.5*1) / 2 = 1.8 / 2 = 0.9
-    out = xdot(state(quat=Q, rates=(1.0, 2.0, 3.0)), params())
-    assert out[6:10] == pytest.approx([-1.3, 0.6, 0.8, 0.9])
+    # q' = 1/2 q (x) (0, w), q = (6, 2, 4, 5)/9, w = (3, 2, 5), in 9ths:
+    # w: -(x p + y q + z r) / 2 = -(6 + 8 + 25) / 2 = -39/2
+    # x: (w p + y r - z q) / 2 = (18 + 20 - 10) / 2 = 14
+    # y: (w q - x r + z p) / 2 = (12 - 10 + 15) / 2 = 17/2
+    # z: (w r + x q - y p) / 2 = (30 + 4 - 12) / 2 = 11
+    out = xdot(state(quat=Q, rates=(3.0, 2.0, 5.0)), params())
+    assert out[6:10] == pytest.approx([-39 / 18, 14 / 9, 17 / 18, 11 / 9])
 
 
 def test_motor_lag_is_first_order_toward_the_command():
@@ -284,9 +286,9 @@ def test_quaternion_from_zyx_euler():
 
 def test_zyx_euler_from_quaternion():
     assert euler_from_quat(*Q60) == pytest.approx((math.pi / 3,) * 3, abs=1e-12)
-    # (w, x, y, z) = (0.7, 0.1, 0.5, 0.5): roll = atan2(2(wx + yz), 1 - 2(x^2 + y^2)) = atan2(0.64, 0.48),
-    # pitch = asin(2(wy - zx)) = asin(0.6), yaw = atan2(2(wz + xy), 1 - 2(y^2 + z^2)) = atan2(0.8, 0)
-    assert euler_from_quat(*Q) == pytest.approx((math.atan2(0.64, 0.48), math.asin(0.6), math.pi / 2))
+    # (w, x, y, z) = (6, 2, 4, 5)/9, in 81ths: roll = atan2(2(wx + yz), 81 - 2(x^2 + y^2)) = atan2(64, 41),
+    # pitch = asin(2(wy - zx)/81) = asin(28/81), yaw = atan2(2(wz + xy), 81 - 2(y^2 + z^2)) = atan2(76, -1)
+    assert euler_from_quat(*Q) == pytest.approx((math.atan2(64, 41), math.asin(28 / 81), math.atan2(76, -1)))
 
 
 def test_euler_from_quaternion_clamps_a_rounding_past_straight_up_or_down():
@@ -296,12 +298,18 @@ def test_euler_from_quaternion_clamps_a_rounding_past_straight_up_or_down():
 
 
 def test_euler_rates_of_body_rates():
-    # roll pi/4 (sin = cos = 1/sqrt2), pitch pi/3 (cos 1/2, tan sqrt3), (p, q, r) = (1, 2, 3):
-    # q sin(roll) + r cos(roll) = 5/sqrt2
-    # roll' = p + 5/sqrt2 * sqrt3 ; pitch' = q cos(roll) - r sin(roll) = -1/sqrt2 ; yaw' = (5/sqrt2) / (1/2)
-    k = 5 / math.sqrt(2)
-    rates = euler_rates(math.pi / 4, math.pi / 3, 1.0, 2.0, 3.0)
-    assert rates == pytest.approx((1 + k * R3, -1 / math.sqrt(2), 2 * k))
+    # roll pi/6 (sin 1/2, cos sqrt3/2), pitch pi/3 (cos 1/2, tan sqrt3), (p, q, r) = (1, 2, 3):
+    # k = q sin(roll) + r cos(roll) = 1 + 3 sqrt3 / 2
+    # roll' = p + k tan(pitch) = 1 + sqrt3 + 4.5; pitch' = q cos(roll) - r sin(roll) = sqrt3 - 1.5;
+    # yaw' = k / cos(pitch) = 2 + 3 sqrt3
+    rates = euler_rates(math.pi / 6, math.pi / 3, 1.0, 2.0, 3.0)
+    assert rates == pytest.approx((5.5 + R3, R3 - 1.5, 2 + 3 * R3))
+
+
+def test_euler_rates_past_straight_up_use_the_negative_cosine():
+    # pitch 2 pi/3: cos -1/2, tan -sqrt3; roll 0, (p, q, r) = (1, 2, 3): k = q * 0 + r * 1 = 3
+    # roll' = 1 + 3 (-sqrt3); pitch' = q = 2; yaw' = 3 / (-1/2) = -6
+    assert euler_rates(0.0, 2 * math.pi / 3, 1.0, 2.0, 3.0) == pytest.approx((1 - 3 * R3, 2.0, -6.0))
 
 
 def test_euler_rates_guard_the_division_at_straight_up():
@@ -310,6 +318,8 @@ def test_euler_rates_guard_the_division_at_straight_up():
     assert euler_rates(0.0, math.pi / 2, 0.0, 0.0, 1e-6) == pytest.approx((1.0, 0.0, 1.0))
     # just past it the cosine is negative (-1e-8): held at -1e-6
     assert euler_rates(0.0, math.pi / 2 + 1e-8, 0.0, 0.0, 1e-6) == pytest.approx((-1.0, 0.0, -1.0))
+    # outside the guard (cos = sin(1.5e-6) = 1.5e-6 > 1e-6) the cosine itself divides: r = 1.5e-6 gives 1
+    assert euler_rates(0.0, math.pi / 2 - 1.5e-6, 0.0, 0.0, 1.5e-6) == pytest.approx((1.0, 0.0, 1.0))
 
 
 def test_initial_state_puts_each_part_in_its_place():
