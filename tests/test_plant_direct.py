@@ -218,12 +218,12 @@ def test_thrust_is_the_sum_of_the_rotor_states_not_the_command():
 
 
 def test_drag_pulls_toward_the_wind_linear_plus_quadratic():
-    # wind (3, -1, 0.5), velocity (1, 1, -0.5): air-relative (2, -2, 1), |.| = 3;
-    # c = c_lin + c_quad |v_rel| = 0.5 + 0.1 * 3 = 0.8; F = 0.8 (2, -2, 1) = (1.6, -1.6, 0.8);
-    # a = F / m - g e_z = 0.8 F = (1.28, -1.28, 0.64 - 9.81)
+    # wind (3, -5, 2.5), velocity (1, 1, -0.5): air-relative (2, -6, 3), |.| = sqrt(4 + 36 + 9) = 7;
+    # c = c_lin + c_quad |v_rel| = 0.5 + 0.1 * 7 = 1.2; F = 1.2 (2, -6, 3) = (2.4, -7.2, 3.6);
+    # a = F / m - g e_z = 0.8 F - g e_z = (1.92, -5.76, 2.88 - 9.81)
     p = params(drag_linear=0.5, drag_quadratic=0.1)
-    out = xdot(state(vel=(1.0, 1.0, -0.5)), p, wind=(3.0, -1.0, 0.5))
-    assert out[3:6] == pytest.approx([1.28, -1.28, -9.17])
+    out = xdot(state(vel=(1.0, 1.0, -0.5)), p, wind=(3.0, -5.0, 2.5))
+    assert out[3:6] == pytest.approx([1.92, -5.76, -6.93])
 
 
 def test_gyroscopic_term_is_minus_omega_cross_j_omega():
@@ -236,9 +236,9 @@ def test_gyroscopic_term_is_minus_omega_cross_j_omega():
 
 def test_rotor_and_matched_torques_enter_j_omega_dot():
     # rotors (2, 3, 3.5, 1): tau = (0.3, 0.4, 0.015) (see the wrench test);
-    # disturbance (0.01, -0.02, 0.005): w' = ((0.3 + 0.01)/0.01, (0.4 - 0.02)/0.02, (0.015 + 0.005)/0.04)
-    out = xdot(state(rotors=(2.0, 3.0, 3.5, 1.0)), params(), tau=(0.01, -0.02, 0.005))
-    assert out[10:13] == pytest.approx([31.0, 19.0, 0.5])
+    # disturbance (0.02, -0.02, 0.005): w' = ((0.3 + 0.02)/0.01, (0.4 - 0.02)/0.02, (0.015 + 0.005)/0.04)
+    out = xdot(state(rotors=(2.0, 3.0, 3.5, 1.0)), params(), tau=(0.02, -0.02, 0.005))
+    assert out[10:13] == pytest.approx([32.0, 19.0, 0.5])
 
 
 def test_quaternion_rate_is_half_q_times_omega():
@@ -252,9 +252,9 @@ def test_quaternion_rate_is_half_q_times_omega():
 
 
 def test_motor_lag_is_first_order_toward_the_command():
-    # tau_m = 0.05: f' = (f_cmd - f) / tau_m = ((2, 2, 2, 2) - (1, 2, 3, 4)) / 0.05 = (20, 0, -20, -40)
-    out = xdot(state(rotors=(1.0, 2.0, 3.0, 4.0)), params(motor_time_constant=0.05), f_cmd=(2, 2, 2, 2))
-    assert out[13:17] == pytest.approx([20.0, 0.0, -20.0, -40.0])
+    # tau_m = 0.05: f' = (f_cmd - f) / tau_m = ((3, 1, 4, 0.5) - (1, 2, 3, 4)) / 0.05 = (40, -20, 20, -70)
+    out = xdot(state(rotors=(1.0, 2.0, 3.0, 4.0)), params(motor_time_constant=0.05), f_cmd=(3, 1, 4, 0.5))
+    assert out[13:17] == pytest.approx([40.0, -20.0, 20.0, -70.0])
 
 
 def test_without_motor_lag_the_rotor_states_do_not_move():
@@ -381,10 +381,24 @@ def test_spin_at_constant_rate_turns_the_quaternion():
 
 
 def test_quaternion_is_renormalised_every_step():
-    # steps of 0.1 s at 7 rad/s lose ~1e-5 of |q| per RK4 step unless renormalised
+    # steps of 0.1 s at 7 rad/s lose ~1.3e-5 of |q| per RK4 step unless renormalised (an odd
+    # number of steps, so that dividing by |q|^2 instead of |q| shows too: it alternates 1/r, 1)
     p = params(inertia=(0.02, 0.02, 0.02))
-    x = step(state(rates=(2.0, 3.0, 6.0)), p, (0, 0, 0, 0), 10, 0.1)
-    assert np.linalg.norm(x[6:10]) == pytest.approx(1.0, abs=1e-14)
+    x = step(state(rates=(2.0, 3.0, 6.0)), p, (0, 0, 0, 0), 9, 0.1)
+    assert abs(np.linalg.norm(x[6:10]) - 1.0) < 1e-14
+
+
+def test_torque_ramp_about_a_fixed_axis_turns_by_the_integral_of_the_rate():
+    """Isotropic J, torque along n = (2, 3, 6)/7 growing linearly from 0.07 to 0.21 N m over T = 0.1 s:
+    |w|(t) = (0.07 t + 0.14 t^2 / (2T)) / I about the fixed axis n, so w(T) = 0.28 T / (2 I) = 0.7 n
+    and the angle turned is (0.07 T^2 / 3 + 0.21 T^2 / 6) / I = (0.07/3 + 0.035) * 0.01 / 0.02."""
+    p = params(inertia=(0.02, 0.02, 0.02))
+    n = np.array([2.0, 3.0, 6.0]) / 7
+    x = step(state(), p, (0, 0, 0, 0), 10, 0.01, tau=(0.07 * n, 0.21 * n))
+    angle = (0.07 / 3 + 0.035) * 0.01 / 0.02
+    assert x[10:13] == pytest.approx(0.7 * n, rel=1e-12)
+    c, s = math.cos(angle / 2), math.sin(angle / 2)
+    assert x[6:10] == pytest.approx([c, *(s * n)], rel=1e-9)
 
 
 def test_without_motor_lag_the_rotors_take_the_command_at_once():
@@ -401,18 +415,44 @@ def test_motor_lag_approaches_the_command_exponentially():
 
 
 def test_block_lanes_fly_independently():
-    """Two vehicles in lanes 0 and 1 of one block, each against its own hand solution:
-    lane 0 rotor lag 0.05 s to (2, 3, 4, 5) from 0 (f = fc (1 - e^-2) at 0.1 s);
-    lane 1 no lag, level, rotors 1 N each: u = 4, a_z = 4 * 0.8 - 9.81 = -6.61 for 0.1 s."""
-    p_lag, p_free = params(motor_time_constant=0.05), params()
+    """Two vehicles that differ in every state, command, disturbance and parameter row share a
+    block; each lane ends where the same vehicle flown alone ends, bit for bit (the promise of
+    ``integrate_block``), over two calls that hold the same command. Lane 1 (not lane 0, so that
+    a lane offset dropped or negated shows) also against its hand solution: rotor lag 0.05 s to
+    (2, 3, 4, 5) from (0, 1, 0, 1), f = fc + (f0 - fc) e^(-t/0.05)."""
+    pa = params(motor_time_constant=0.05)
+    pb = VehicleParams(
+        mass=0.9,
+        gravity=9.7,
+        inertia=(0.011, 0.013, 0.021),
+        arm_length=0.18,
+        yaw_moment_coeff=0.02,
+        max_rotor_thrust=6.0,
+        motor_time_constant=0.0,
+        drag_linear=0.2,
+        drag_quadratic=0.05,
+    )
+    xa = state(rotors=(0.0, 1.0, 0.0, 1.0))
+    xb = np.array([-4.0, 5.0, 7.0, 0.5, -0.25, 0.75, *Q, 0.2, 0.3, 0.6, 1.5, 2.5, 3.5, 0.5])
+    fa, fb = np.array([2.0, 3.0, 4.0, 5.0]), np.array([3.0, 2.0, 1.0, 4.0])
+    wb0, wb1 = np.array([1.0, 2.0, 3.0]), np.array([2.0, -1.0, 0.5])
+    tb0, tb1 = np.array([0.001, 0.002, -0.001]), np.array([-0.002, 0.001, 0.003])
     B = np.zeros(BLOCK_ROWS * LANES)
-    fc0, fc1 = np.array([2.0, 3.0, 4.0, 5.0]), np.ones(4)
-    pack_lane(B, 0, state(), fc0, ZERO3, ZERO3, ZERO3, ZERO3, p_lag.as_array())
-    pack_lane(B, 1, state(vel=(0.5, 0.0, 0.0)), fc1, ZERO3, ZERO3, ZERO3, ZERO3, p_free.as_array())
-    integrate_block(B, 2, 100, 0.001)
-    s0, s1 = np.array(lane_state(B, 0)), np.array(lane_state(B, 1))
-    assert s0[13:17] == pytest.approx(fc0 * (1 - math.exp(-2.0)), rel=1e-9)
-    assert s1[13:17] == pytest.approx(fc1)
-    assert s1[5] == pytest.approx(-6.61 * 0.1)  # v_z = a_z t
-    assert s1[2] == pytest.approx(3.0 - 0.5 * 6.61 * 0.01)  # z = 3 + a_z t^2 / 2
-    assert s1[0] == pytest.approx(1.0 + 0.05)  # x = 1 + 0.5 * 0.1
+    pack_lane(B, 1, xa, fa, ZERO3, ZERO3, ZERO3, ZERO3, pa.as_array())
+    pack_lane(B, 0, xb, fb, wb0, wb1, tb0, tb1, pb.as_array())
+    integrate_block(B, 2, 50, 0.001)
+    integrate_block(B, 2, 50, 0.001)
+    alone_a, alone_b = xa.copy(), xb.copy()
+    for _ in range(2):
+        step(alone_a, pa, fa, 50, 0.001)
+        step(alone_b, pb, fb, 50, 0.001, wind=(wb0, wb1), tau=(tb0, tb1))
+    assert np.array_equal(np.array(lane_state(B, 1)), alone_a)
+    assert np.array_equal(np.array(lane_state(B, 0)), alone_b)
+    f0 = np.array([0.0, 1.0, 0.0, 1.0])
+    assert alone_a[13:17] == pytest.approx(fa + (f0 - fa) * math.exp(-2.0), rel=1e-9)
+    assert np.all(alone_b[13:17] == fb)  # no lag: the rotors are the command
+
+
+def test_initial_state_defaults_to_rest_level_and_rotors_off():
+    x = initial_state((1.0, 2.0, 3.0))
+    assert np.all(x == [1, 2, 3, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])
