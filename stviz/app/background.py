@@ -1,10 +1,16 @@
-"""A dashboard panel whose button runs one long job in a background thread, one at a time."""
+"""What the dashboard's batch panels share: one background job at a time, two ranges, a figure."""
 
 from __future__ import annotations
 
+import tempfile
 import threading
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+from stviz.errors import UserError
 
 
 class BackgroundJob:
@@ -33,3 +39,33 @@ class BackgroundJob:
             self._work()
         finally:
             self._busy.release()
+
+
+def two_ranges(
+    what: str,
+    plural: str,
+    picks: list[tuple[str, tuple[float, float, float]]],
+    key: Callable[[str], str] = str,
+) -> dict[str, np.ndarray]:
+    """A two-dimensional grid from two (label, (from, to, n)) pickers: ``key(label)`` -> linspace.
+
+    A bad n or the same key twice is a UserError naming ``what`` and the picker.
+    """
+    grid: dict[str, np.ndarray] = {}
+    for label, (a, b, n) in picks:
+        if not (float(n).is_integer() and 1 <= n <= 30):
+            raise UserError(f"{what} {label}: n must be a whole number from 1 to 30, got {n:g}")
+        k = key(label)
+        if k in grid:
+            raise UserError(f"{what}: choose two different {plural}")
+        grid[k] = np.linspace(a, b, int(n))
+    return grid
+
+
+def figure_pixels(write: Callable[[Path], Path], name: str) -> np.ndarray:
+    """The RGB pixels of the PNG figure ``write(path)`` makes, for a viser image handle."""
+    from PIL import Image
+
+    with tempfile.TemporaryDirectory() as d:
+        png = write(Path(d) / name)
+        return np.asarray(Image.open(png).convert("RGB"))

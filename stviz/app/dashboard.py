@@ -342,7 +342,10 @@ class Dashboard:
             self.scale_sl.on_update(lambda e: self._rebuild_vehicles())
 
         with gui.add_folder("Compare"):
-            gui.add_markdown("Fly several controllers side by side on the same disturbance realisation.")
+            gui.add_markdown(
+                "Fly several controllers side by side on the same disturbance realisation, each with the "
+                "preset's **hand-picked** gains (Tune fairly, then Load all tuned, to compare tuned ones)."
+            )
             self.compare_cb = gui.add_checkbox(
                 "Compare mode", False, hint="fly the ticked controllers together"
             )

@@ -7,15 +7,13 @@ gains; the heat maps say whose gains they are.
 
 from __future__ import annotations
 
-import tempfile
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import viser
 
-from stviz.app.background import BackgroundJob
+from stviz.app.background import BackgroundJob, figure_pixels, two_ranges
 from stviz.control import REGISTRY
 from stviz.errors import UserError
 from stviz.presets import Preset
@@ -74,16 +72,8 @@ class EnvelopePanel:
             )
 
     def _grid(self) -> dict[str, np.ndarray]:
-        grid = {}
-        for key_h, range_h in ((self.k1, self.r1), (self.k2, self.r2)):
-            a, b, n = range_h.value
-            if not (float(n).is_integer() and 1 <= n <= 30):
-                raise UserError(f"envelope {key_h.value}: n must be a whole number from 1 to 30, got {n:g}")
-            key = KEYS[key_h.value]
-            if key in grid:
-                raise UserError("envelope: choose two different disturbances")
-            grid[key] = np.linspace(a, b, int(n))
-        return grid
+        picks = [(self.k1.value, self.r1.value), (self.k2.value, self.r2.value)]
+        return two_ranges("envelope", "disturbances", picks, KEYS.__getitem__)
 
     def _start(self) -> None:
         self._job.start()
@@ -120,11 +110,7 @@ class EnvelopePanel:
 
     def show(self, result: Any) -> None:
         self.result = result
-        with tempfile.TemporaryDirectory() as d:
-            png = result.heatmap(Path(d) / "envelope.png")
-            from PIL import Image
-
-            self.image.image = np.asarray(Image.open(png).convert("RGB"))
+        self.image.image = figure_pixels(result.heatmap, "envelope.png")
         self.image.visible = True
         s = result.summary()
         rows = ["| controller | wins | diverged cells | median RMSE m |", "|---|---|---|---|"]

@@ -7,15 +7,13 @@ running dashboard as a preset.
 
 from __future__ import annotations
 
-import tempfile
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import viser
 
-from stviz.app.background import BackgroundJob
+from stviz.app.background import BackgroundJob, figure_pixels, two_ranges
 from stviz.errors import UserError
 from stviz.presets import Preset
 
@@ -72,15 +70,7 @@ class SweepPanel:
 
     # --- running ------------------------------------------------------------------
     def _grid(self) -> dict[str, np.ndarray]:
-        grid = {}
-        for key_h, range_h in ((self.k1, self.r1), (self.k2, self.r2)):
-            a, b, n = range_h.value
-            if not (float(n).is_integer() and 1 <= n <= 30):
-                raise UserError(f"sweep {key_h.value}: n must be a whole number from 1 to 30, got {n:g}")
-            if key_h.value in grid:
-                raise UserError("sweep: choose two different gains")
-            grid[key_h.value] = np.linspace(a, b, int(n))
-        return grid
+        return two_ranges("sweep", "gains", [(self.k1.value, self.r1.value), (self.k2.value, self.r2.value)])
 
     def _start(self) -> None:
         self._job.start()
@@ -121,11 +111,7 @@ class SweepPanel:
     # --- showing ------------------------------------------------------------------
     def show(self, result: Any) -> None:
         self.result = result
-        with tempfile.TemporaryDirectory() as d:
-            png = result.heatmap(Path(d) / "heatmap.png")
-            from PIL import Image
-
-            self.image.image = np.asarray(Image.open(png).convert("RGB"))
+        self.image.image = figure_pixels(result.heatmap, "heatmap.png")
         self.image.visible = True
         best = result.best
         self.summary_md.content = (

@@ -7,6 +7,7 @@ import math
 import sys
 import typing
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -180,18 +181,24 @@ def main(args: argparse.Namespace) -> int:
         more = f" (the figures above are over {seeds_txt})" if len(result.seeds) > 1 else ""
         print(f"reproduce{more}:")
         print(f"  {best.command}")
-    if args.out is not None:
-        try:
-            args.out.mkdir(parents=True, exist_ok=True)
-            result.to_csv(args.out / "sweep.csv")
-            result.to_json(args.out / "sweep.json")
-            result.heatmap(args.out / "heatmap.png")  # last: without matplotlib the numbers are kept
-        except OSError as err:
-            raise SweepError(f"--out: cannot write in {args.out}: {err.strerror or err}") from None
-        print(f"wrote {args.out}/ (sweep.csv, heatmap.png, sweep.json)")
-    else:
-        print("add --out DIR to write sweep.csv, heatmap.png and sweep.json")
+    _write_outputs(args.out, result, "sweep", "heatmap")
     return status
+
+
+def _write_outputs(out: Path | None, result: Any, stem: str, figure: str) -> None:
+    """``STEM.csv``, ``STEM.json`` and ``FIGURE.png`` of a sweep or an envelope into ``out`` (if given)."""
+    names = f"{stem}.csv, {figure}.png and {stem}.json"
+    if out is None:
+        print(f"add --out DIR to write {names}")
+        return
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        result.to_csv(out / f"{stem}.csv")
+        result.to_json(out / f"{stem}.json")
+        result.heatmap(out / f"{figure}.png")  # last: without matplotlib the numbers are kept
+    except OSError as err:
+        raise SweepError(f"--out: cannot write in {out}: {err.strerror or err}") from None
+    print(f"wrote {out}/ ({stem}.csv, {figure}.png, {stem}.json)")
 
 
 def _envelope_main(
@@ -234,15 +241,5 @@ def _envelope_main(
     tuned = f"; tuned gains for {', '.join(gains_from)} from {args.tuned}" if gains_from else ""
     print(env.format())
     print(f"gains: {preset.name}'s{tuned}")
-    if args.out is not None:
-        try:
-            args.out.mkdir(parents=True, exist_ok=True)
-            env.to_csv(args.out / "envelope.csv")
-            env.to_json(args.out / "envelope.json")
-            env.heatmap(args.out / "envelope.png")  # last: without matplotlib the numbers are kept
-        except OSError as err:
-            raise SweepError(f"--out: cannot write in {args.out}: {err.strerror or err}") from None
-        print(f"wrote {args.out}/ (envelope.csv, envelope.png, envelope.json)")
-    else:
-        print("add --out DIR to write envelope.csv, envelope.png and envelope.json")
+    _write_outputs(args.out, env, "envelope", "envelope")
     return 0
