@@ -248,11 +248,13 @@ KERNEL_COLUMNS = (
     "f1", "f2", "f3", "f4",
     "wind_x", "wind_y", "wind_z",
     "dist_x", "dist_y",
+    "w_x", "w_y",
+    "rotor1", "rotor2", "rotor3", "rotor4",
 )  # fmt: skip
 C_T, C_X, C_Y, C_Z, C_XREF, C_YREF, C_ZREF, C_VX, C_VY, C_VZ = range(10)
 C_ROLL, C_PITCH, C_YAW, C_P, C_Q, C_R, C_THRUST, C_TAUX, C_TAUY, C_TAUZ = range(10, 20)
-C_SX, C_SY, C_F1, C_WINDX, C_DISTX = 20, 21, 22, 26, 29
-ROW_SIZE = 31
+C_SX, C_SY, C_F1, C_WINDX, C_DISTX, C_WX, C_ROTOR1 = 20, 21, 22, 26, 29, 31, 33
+ROW_SIZE = 37
 
 #: controller state, by controller (``Controller.state_vector``): super-twisting's integral w per
 #: axis (x, y) in slots 0, 1; the PID's position integrals (x, y) in 0, 1, attitude integrals in 2, 3
@@ -372,6 +374,9 @@ def _control_lane(
     s_x = sliding_variable(ex1, ex2, ex3, ex4, kx1, kx2, kx3)
     s_y = sliding_variable(ey1, ey2, ey3, ey4, ky1, ky2, ky3)
 
+    # the controller's integral state as this instant's law uses it (super-twisting's w), for the trace
+    w_x, w_y = _b(B, KB_CS + 0, ln), _b(B, KB_CS + 1, ln)
+
     # horizontal law: (x-axis torque on pitch, y-axis torque on roll)
     if ctrl_id == CTRL_PD:
         akp, akd, tilt = (
@@ -455,6 +460,9 @@ def _control_lane(
     for i in range(3):
         row_out[C_WINDX + i] = _b(B, B_W0 + i, ln)
     row_out[C_DISTX], row_out[C_DISTX + 1] = _b(B, B_T0, ln), _b(B, B_T0 + 1, ln)
+    row_out[C_WX], row_out[C_WX + 1] = w_x, w_y
+    for i in range(4):
+        row_out[C_ROTOR1 + i] = x[13 + i]
 
 
 # --- metrics, accumulated on the fly (stviz.analysis.axis_metrics) -------------------

@@ -43,7 +43,8 @@ TRACE_UNITS = {
     "p": "rad/s", "q": "rad/s", "r": "rad/s", "thrust": "N", "tau_x": "N m",
     "tau_y": "N m", "tau_z": "N m", "s_x": "m/s^3", "s_y": "m/s^3", "f1": "N", "f2": "N",
     "f3": "N", "f4": "N", "wind_x": "m/s", "wind_y": "m/s", "wind_z": "m/s",
-    "dist_x": "N m", "dist_y": "N m",
+    "dist_x": "N m", "dist_y": "N m", "w_x": "m/s^3", "w_y": "m/s^3",
+    "rotor1": "N", "rotor2": "N", "rotor3": "N", "rotor4": "N",
 }  # fmt: skip
 
 
@@ -277,9 +278,10 @@ class Simulation:
         assert self.controller is not None
         t = self.t
         ref = self.reference.sample(t)
+        w = self.controller.state_vector()[:2]  # the integral state this instant's law uses
         cmd = self.controller.update(t, self.x, ref)
         f_cmd = mix(cmd.thrust, cmd.torque[0], cmd.torque[1], cmd.torque[2], self._p)
-        self.last_row = self._row_of(t, ref.pos, cmd.thrust, cmd.torque, cmd.s, f_cmd, wind0, tau0)
+        self.last_row = self._row_of(t, ref.pos, cmd.thrust, cmd.torque, cmd.s, f_cmd, wind0, tau0, w)
         integrate(self.x, f_cmd, self.substeps, self.dt, wind0, wind1, tau0, tau1, self._p)
         return ref.pos
 
@@ -299,6 +301,7 @@ class Simulation:
         f_cmd: NDArray[np.float64],
         wind: NDArray[np.float64],
         tau: NDArray[np.float64],
+        w: Sequence[float],
     ) -> NDArray[np.float64]:
         x = self.x
         roll, pitch, yaw = euler_from_quat(x[6], x[7], x[8], x[9])
@@ -316,6 +319,8 @@ class Simulation:
                 f_cmd,
                 wind,
                 tau[:2],
+                w,
+                x[13:17],
             )
         )
 
