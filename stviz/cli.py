@@ -96,6 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1, this machine only)"
     )
     serve.add_argument("--port", type=_port, default=8080, help="port (default: 8080)")
+    serve.add_argument("--classroom", action="store_true",
+                       help="only the teacher's URL (printed with a secret token) steers; the class URL watches")  # fmt: skip
     serve.add_argument("--mavlink", nargs="?", const="udpin:127.0.0.1:14550", default=None, metavar="URL",
                        help="mirror a live vehicle, read-only: udpin:HOST:PORT (default udpin:127.0.0.1:14550), "
                        "udpout:, tcp:, or a serial device such as /dev/ttyACM0")  # fmt: skip
@@ -190,7 +192,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
         except LinkError as err:
             raise UsageError(f"--mavlink-out: {err}") from None
     _announce_compile()
-    return serve(args.preset, args.host, args.port, args.controller, mavlink=link, publisher=publisher)
+    return serve(
+        args.preset, args.host, args.port, args.controller, mavlink=link, publisher=publisher,
+        classroom=args.classroom,
+    )  # fmt: skip
 
 
 def cmd_replay(args: argparse.Namespace) -> int:

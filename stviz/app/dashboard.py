@@ -21,6 +21,7 @@ import viser.uplot as uplot
 from numpy.typing import NDArray
 
 from stviz.app import scene as sc
+from stviz.app.classroom import Classroom, class_urls
 from stviz.app.loop import (
     PLOT_COLUMNS,
     SPEEDS,
@@ -207,8 +208,10 @@ class Dashboard:
         verbose: bool = False,
         mavlink: Any = None,
         publisher: Any = None,
+        classroom: bool = False,
     ) -> None:
-        """``mavlink``: a ``MavlinkLink`` to mirror (opened here); ``publisher``: a ``SimPublisher``."""
+        """``mavlink``: a ``MavlinkLink`` to mirror (opened here); ``publisher``: a ``SimPublisher``;
+        ``classroom``: only the teacher's token steers (``stviz.app.classroom``)."""
         check_port_free(host, port)
         self.loop = SimLoop(preset)
         self._conditions_cache: tuple[Preset, float, list[str]] | None = None
@@ -229,6 +232,7 @@ class Dashboard:
         self._last_t = 0.0
         self.frames_rendered = 0
         self._build_gui()
+        self.classroom = Classroom(self.server) if classroom else None
         self._build_static_scene(preset)
         self.loop.add_listener(self._on_notice)
         self.loop.add_preview_listener(self._on_preview)
@@ -507,6 +511,8 @@ class Dashboard:
             self.controller_dd.value = preset.controller
             if preset.name in self.preset_dd.options:
                 self.preset_dd.value = preset.name
+        if self.classroom is not None:  # the L sliders' disabled state was just sent to every page
+            self.classroom.lock_all()
 
     def load_preset(self, preset: Preset) -> None:
         """Fly ``preset`` from its start and show its values in the controls."""
@@ -864,6 +870,7 @@ def serve(
     controller: str | None = None,
     mavlink: Any = None,
     publisher: Any = None,
+    classroom: bool = False,
 ) -> int:
     """Run the dashboard until Ctrl-C or SIGTERM; returns the exit status."""
     from dataclasses import replace
@@ -872,8 +879,12 @@ def serve(
     if controller:
         preset = replace(preset, controller=controller)
     warn_if_public(host)
-    dash = Dashboard(preset, host, port, mavlink=mavlink, publisher=publisher)
-    return run_until_stopped(dash, f"stviz dashboard on {dash.url}  (preset {preset.name}; Ctrl-C stops)")
+    dash = Dashboard(preset, host, port, mavlink=mavlink, publisher=publisher, classroom=classroom)
+    banner = f"stviz dashboard on {dash.url}  (preset {preset.name}; Ctrl-C stops)"
+    if dash.classroom is not None:
+        teacher, room = class_urls(host, dash.port, dash.classroom.token)
+        banner = f"stviz dashboard, classroom (preset {preset.name}; Ctrl-C stops)\nteacher: {teacher}\nclass: {room}"
+    return run_until_stopped(dash, banner)
 
 
 __all__ = ["Dashboard", "check_port_free", "run_until_stopped", "serve", "warn_if_public"]
