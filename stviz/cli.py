@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from stviz import __version__, bench, sweep
+from stviz import __version__, accuracy, bench, sweep
 from stviz.errors import UserError
 from stviz.sweep import tune_cli
 
@@ -125,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_arguments(sub.add_parser("bench", help="time the compiled kernel on this machine"))
     tune_cli.add_arguments(
         sub.add_parser("tune", help="tune controllers fairly: one optimizer, budget, cost and limits for all")
+    )
+    accuracy.add_arguments(
+        sub.add_parser("accuracy", help="sampling accuracy: late RMS of s against the control period")
     )
     return p
 
@@ -427,7 +430,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve, "replay": cmd_replay}
-COMMANDS |= {"sweep": cmd_sweep, "bench": cmd_bench, "tune": tune_cli.main}
+def cmd_accuracy(args: argparse.Namespace) -> int:
+    names = _controller_list(args.controller, "super-twisting")
+    if args.out is not None:
+        check_out_dir(args.out)
+    return accuracy.main(args, names)
+
+
+COMMANDS |= {"sweep": cmd_sweep, "bench": cmd_bench, "tune": tune_cli.main, "accuracy": cmd_accuracy}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from stviz.errors import MissingDependency
 from stviz.results import RunResult
@@ -81,3 +84,49 @@ def write_figures(results: list[RunResult], out: Path) -> list[Path]:
         plt.close(fig)
         written.append(path)
     return written
+
+
+def write_accuracy_figure(curves: list[Any], preset: str, metrics_from: float, path: Path) -> Path:
+    """Log-log late RMS of s against the control period T, each controller's fit, and slopes 1 and 2.
+
+    ``curves``: ``stviz.accuracy.Curve`` list; filled markers without the reference's kick at t_f,
+    hollow ones with it. The reference slopes pass through the first controller's point at the
+    longest period, so a measured slope reads against them at a glance.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
+    anchor = None
+    for c in curves:
+        ok = np.isfinite(c.s_rms)
+        color = COLORS.get(c.controller)
+        label = f"{c.controller}: slope {c.slope:.2f}" if c.slope is not None else f"{c.controller}: no fit"
+        ax.loglog(c.periods[ok] * 1e3, c.s_rms[ok], "o", color=color, label=label)
+        kick = np.isfinite(c.s_rms_with_kick)
+        ax.loglog(c.periods[kick] * 1e3, c.s_rms_with_kick[kick], "o", mfc="none", color=color, alpha=0.6,
+                  label=f"{c.controller}, t_f kick left in" + (f": slope {c.slope_with_kick:.2f}" if c.slope_with_kick is not None else ""))  # fmt: skip
+        if c.slope is not None:
+            tt = np.geomspace(c.periods.min(), c.periods.max(), 20)
+            ax.loglog(tt * 1e3, np.exp(c.intercept) * tt**c.slope, "-", color=color, lw=1.2)
+        if anchor is None and np.any(ok):
+            i = int(np.argmax(np.where(ok, c.periods, -np.inf)))
+            anchor = (c.periods[i], c.s_rms[i])
+    if anchor is not None:
+        tt = np.geomspace(min(c.periods.min() for c in curves), anchor[0], 20)
+        for order, dash in ((1, ":"), (2, "--")):
+            ax.loglog(tt * 1e3, anchor[1] * (tt / anchor[0]) ** order, dash, color="0.5", lw=1,
+                      label=f"O(T{'²' if order == 2 else ''})")  # fmt: skip
+    ax.set(
+        xlabel="control period T [ms]",
+        ylabel=f"RMS of s, t ≥ {metrics_from:g} s [m/s³]",
+        title=f"sampling accuracy on {preset} (Levant: O(T²) vs O(T))",
+    )
+    from matplotlib.ticker import FormatStrFormatter
+
+    ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(FormatStrFormatter("%g"))
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
