@@ -27,6 +27,10 @@ class RunResult:
     metrics: dict[str, AxisMetrics]
     #: the gain conditions of the preset (``stviz.conditions.as_json``), l2 also estimated from a flight
     analysis: dict[str, Any] | None = None
+    #: amplitude, frequency, power and total variation per axis (``stviz.chattering.as_json``)
+    chattering: dict[str, Any] | None = None
+    #: reaching time and its bound, the estimator's error per axis (``stviz.diagnostics``)
+    diagnostics: dict[str, Any] | None = None
 
     def summary(self) -> dict[str, Any]:
         """The ``summary.json`` object of one run."""
@@ -42,6 +46,10 @@ class RunResult:
         out["metrics"] = {axis: m.as_dict() for axis, m in self.metrics.items()}
         if self.analysis is not None:
             out["analysis"] = self.analysis
+        if self.chattering is not None:
+            out["chattering"] = self.chattering
+        if self.diagnostics is not None:
+            out["diagnostics"] = self.diagnostics
         return out
 
 
@@ -60,9 +68,12 @@ def run_one(
     preset: Preset, controller: str, metrics_from: float = 0.0, sim: Simulation | None = None
 ) -> RunResult:
     """Run ``controller`` on ``preset`` to the end (or divergence)."""
+    from stviz import chattering
+
     sim = sim or Simulation(preset, controller)
     sim.run()
-    return RunResult(controller, sim, compute_metrics(sim, metrics_from))
+    chatter = chattering.as_json(chattering.trace_chattering(sim.trace, metrics_from))
+    return RunResult(controller, sim, compute_metrics(sim, metrics_from), chattering=chatter)
 
 
 def run_many(
@@ -82,7 +93,20 @@ def run_many(
         report = as_json(preset_report(preset, _st_flight(results), metrics_from))
         for r in results:
             r.analysis = report
+            r.diagnostics = diagnostics_json(r, report, metrics_from)
     return results
+
+
+def diagnostics_json(r: RunResult, report: dict[str, Any], metrics_from: float) -> dict[str, Any]:
+    """``stviz.diagnostics.axis_diagnostics`` of both axes, the bound for the preset's and the flown l2."""
+    from stviz.diagnostics import axis_diagnostics
+
+    return {
+        axis: axis_diagnostics(
+            r.sim.trace, r.sim.start, axis, r.controller, report[axis]["l2"], metrics_from
+        ).as_dict()
+        for axis in ("x", "y")
+    }
 
 
 def _st_flight(results: list[RunResult]) -> Any:
