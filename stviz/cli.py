@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from stviz import __version__, accuracy, bench, sweep
+from stviz import __version__, accuracy, bench, plugins, sweep
 from stviz.errors import UserError
 from stviz.sweep import tune_cli
 
@@ -82,7 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true", help="fly at wall-clock speed (with --mavlink-out)")
     run.add_argument("--mavlink-out", default=None, metavar="URL",
                      help="publish the run as a MAVLink 2 vehicle, e.g. udpout:127.0.0.1:14550")  # fmt: skip
+    plugins.add_argument(run)
     serve = sub.add_parser("serve", help="start the live dashboard in the browser")
+    plugins.add_argument(serve)
     serve.add_argument(
         "--preset",
         default="paper-sim",
@@ -443,6 +445,8 @@ COMMANDS |= {"sweep": cmd_sweep, "bench": cmd_bench, "tune": tune_cli.main, "acc
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if hasattr(args, "controller_files"):  # run, serve, sweep, tune: plug-in controllers first
+            plugins.load_files(args.controller_files)
         return COMMANDS[args.command](args)
     except UserError as err:
         print(f"stviz: error: {err}", file=sys.stderr)

@@ -29,7 +29,7 @@ Packed layouts (indices are module constants): the gains vector ``G_*``
 vehicle parameters ``stviz.model.P_*`` (``VehicleParams.as_array``), a trace
 row ``C_*`` (= ``stviz.sim.TRACE_COLUMNS``), metrics ``M_*`` (=
 ``stviz.analysis.METRIC_NAMES``). Controller ids are positions in
-``list(stviz.control.REGISTRY)``.
+``stviz.control.BUILTINS``.
 
 numba's cache keys a compiled function on its own source file only: the
 kernel's cached machine code embeds the laws, the reference and the plant it
@@ -54,7 +54,7 @@ from numpy.typing import NDArray
 
 from stviz._jit import JIT_ACTIVE
 from stviz.analysis import METRIC_NAMES, settle_band
-from stviz.control import REGISTRY
+from stviz.control import BUILTINS
 from stviz.control.base import STATE_SLOTS
 from stviz.control.gains import Gains
 from stviz.control.laws import (
@@ -165,11 +165,11 @@ else:  # pragma: no cover - exercised with STVIZ_JIT=0
 
 
 # --- controller ids -------------------------------------------------------------
-#: controller names in id order (= ``list(stviz.control.REGISTRY)``)
+#: controller names in id order (= ``stviz.control.BUILTINS``)
 CONTROLLERS = ("pd", "super-twisting", "smc-sign", "smc-tanh", "pid")
 CTRL_PD, CTRL_ST, CTRL_SMC_SIGN, CTRL_SMC_TANH, CTRL_PID = range(5)
-if tuple(REGISTRY) != CONTROLLERS:  # the compiled branches below are written for this order
-    raise ImportError(f"stviz.kernel expects controllers {CONTROLLERS}, the registry has {tuple(REGISTRY)}")
+if BUILTINS != CONTROLLERS:  # the compiled branches below are written for this order
+    raise ImportError(f"stviz.kernel expects controllers {CONTROLLERS}, the registry has {BUILTINS}")
 
 
 def controller_id(name: str) -> int:

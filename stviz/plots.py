@@ -1,7 +1,13 @@
-"""PNG figures like the paper's Figures 3-10 (matplotlib, the optional ``plot`` extra)."""
+"""PNG figures like the paper's Figures 3-10 (matplotlib, the optional ``plot`` extra).
+
+Figures are made with matplotlib's object API (``matplotlib.figure.Figure``), never through
+pyplot's global state, so ``stviz run --plot`` and a notebook's ``stviz.fly(...).plot()``
+draw the same figures without switching anyone's backend.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -13,30 +19,26 @@ from stviz.results import RunResult
 COLORS = {"pd": "#d62728", "super-twisting": "#1f77b4", "smc-sign": "#ff7f0e", "smc-tanh": "#2ca02c"}
 
 
-def _pyplot():  # type: ignore[no-untyped-def]
+def _figure_class() -> Any:
     try:
-        import matplotlib
+        from matplotlib.figure import Figure
     except ImportError:
         raise MissingDependency(
             "--plot needs matplotlib: pip install 'stviz[plot]' (or pip install matplotlib)"
         ) from None
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return Figure
 
 
-def write_figures(results: list[RunResult], out: Path) -> list[Path]:
-    """Per controller and axis: tracking (position vs reference) and error figures; plus a comparison."""
-    plt = _pyplot()
-    written = []
+def figures(results: list[RunResult]) -> Iterator[tuple[Path, Any]]:
+    """(relative file name, Figure): per controller and axis, tracking and error; with several, a comparison."""
+    figure = _figure_class()
     for r in results:
         tr = r.sim.trace
-        folder = out / r.controller if len(results) > 1 else out
-        folder.mkdir(parents=True, exist_ok=True)
+        folder = Path(r.controller) if len(results) > 1 else Path()
         color = COLORS.get(r.controller, "#1f77b4")
         for axis in ("x", "y"):
-            fig, ax = plt.subplots(figsize=(7, 3.6), dpi=110)
+            fig = figure(figsize=(7, 3.6), dpi=110)
+            ax = fig.subplots()
             ax.plot(tr["t"], tr[f"{axis}_ref"], "k--", lw=1.4, label=f"reference {axis}_d(t)")
             ax.plot(tr["t"], tr[axis], color=color, lw=1.4, label=f"{axis}(t), {r.controller}")
             ax.set(
@@ -45,23 +47,19 @@ def write_figures(results: list[RunResult], out: Path) -> list[Path]:
             ax.grid(alpha=0.3)
             ax.legend(loc="lower right")
             fig.tight_layout()
-            path = folder / f"tracking_{axis}.png"
-            fig.savefig(path)
-            plt.close(fig)
-            written.append(path)
+            yield folder / f"tracking_{axis}.png", fig
 
-            fig, ax = plt.subplots(figsize=(7, 3.0), dpi=110)
+            fig = figure(figsize=(7, 3.0), dpi=110)
+            ax = fig.subplots()
             ax.plot(tr["t"], tr[axis] - tr[f"{axis}_ref"], color=color, lw=1.2)
             ax.axhline(0.0, color="k", lw=0.8)
             ax.set(xlabel="t [s]", ylabel=f"e_{axis} [m]", title=f"{r.controller}: tracking error on {axis}")
             ax.grid(alpha=0.3)
             fig.tight_layout()
-            path = folder / f"error_{axis}.png"
-            fig.savefig(path)
-            plt.close(fig)
-            written.append(path)
+            yield folder / f"error_{axis}.png", fig
     if len(results) > 1:
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), dpi=110, sharex=True)
+        fig = figure(figsize=(8, 6), dpi=110)
+        axes = fig.subplots(2, 1, sharex=True)
         for ax, axis in zip(axes, ("x", "y"), strict=False):
             for r in results:
                 tr = r.sim.trace
@@ -79,9 +77,16 @@ def write_figures(results: list[RunResult], out: Path) -> list[Path]:
         axes[0].set_title("tracking error, all controllers, same disturbance")
         axes[1].set_xlabel("t [s]")
         fig.tight_layout()
-        path = out / "compare_errors.png"
+        yield Path("compare_errors.png"), fig
+
+
+def write_figures(results: list[RunResult], out: Path) -> list[Path]:
+    """The :func:`figures` as PNG files under ``out``; the paths written."""
+    written = []
+    for rel, fig in figures(results):
+        path = out / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path)
-        plt.close(fig)
         written.append(path)
     return written
 
@@ -93,8 +98,8 @@ def write_accuracy_figure(curves: list[Any], preset: str, metrics_from: float, p
     hollow ones with it. The reference slopes pass through the first controller's point at the
     longest period, so a measured slope reads against them at a glance.
     """
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
+    fig = _figure_class()(figsize=(6.4, 4.4), dpi=110)
+    ax = fig.subplots()
     anchor = None
     for c in curves:
         ok = np.isfinite(c.s_rms)
@@ -128,5 +133,4 @@ def write_accuracy_figure(curves: list[Any], preset: str, metrics_from: float, p
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
     return path

@@ -30,6 +30,7 @@ from stviz.control.gains import (
     PDGains,
     PIDGains,
     SuperTwisting,
+    UserGains,
     YawGains,
     levant_gains,
 )
@@ -96,7 +97,28 @@ class ReferenceSettings:
 #: taken by the running controller at its next step, and the disturbances, drawn anew from the
 #: same seed (``wind.speed`` rescales the same realisation). Anything else (timing, vehicle,
 #: initial state, reference) defines the run itself and changes only by starting a new one.
-LIVE_TABLES = ("super_twisting", "smc", "pd", "pid", "altitude", "yaw", "wind", "matched")
+LIVE_TABLES = ("super_twisting", "smc", "pd", "pid", "altitude", "yaw", "controllers", "wind", "matched")
+#: the table of plug-in controllers' gains, ``[controllers.NAME]`` (``stviz.control.gains.UserGains``)
+USER_TABLE = "controllers"
+
+
+class _ControllerNames:
+    """The registered controller names, read when checked: plug-ins join the registry at run time."""
+
+    def __iter__(self) -> typing.Iterator[str]:
+        from stviz.control import REGISTRY
+
+        return iter(tuple(REGISTRY))
+
+    def __contains__(self, name: object) -> bool:
+        return name in tuple(self)
+
+    def __eq__(self, other: object) -> bool:
+        return tuple(self) == other
+
+    __hash__ = None  # type: ignore[assignment]
+
+
 #: the keys of one ``[[events]]`` entry
 EVENT_KEYS = ("t", "key", "value")
 
@@ -137,7 +159,7 @@ class Preset:
         "super-twisting",
         "",
         "controller flown by default",
-        choices=("pd", "super-twisting", "smc-sign", "smc-tanh", "pid"),
+        choices=_ControllerNames(),  # type: ignore[arg-type]
     )
     sim: SimSettings = field(default_factory=SimSettings)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
@@ -149,6 +171,8 @@ class Preset:
     altitude: AltitudeGains = field(default_factory=AltitudeGains)
     yaw: YawGains = field(default_factory=YawGains)
     pid: PIDGains = field(default_factory=PIDGains)
+    #: plug-in controllers' gains, ``[controllers.NAME]`` tables (only the values given)
+    controllers: UserGains = field(default_factory=UserGains)
     wind: WindSpec = field(default_factory=WindSpec)
     matched: MatchedSpec = field(default_factory=MatchedSpec)
     #: changes during the run (``[[events]]``), applied by ``stviz.sim.Simulation`` at their steps
@@ -156,7 +180,9 @@ class Preset:
 
     @property
     def gains(self) -> Gains:
-        return Gains(self.super_twisting, self.smc, self.pd, self.altitude, self.yaw, self.pid)
+        return Gains(
+            self.super_twisting, self.smc, self.pd, self.altitude, self.yaw, self.pid, self.controllers
+        )
 
     def with_gains(self, gains: Gains) -> Preset:
         return dataclasses.replace(
@@ -167,6 +193,7 @@ class Preset:
             altitude=gains.altitude,
             yaw=gains.yaw,
             pid=gains.pid,
+            controllers=gains.controllers,
         )
 
     def build_reference(self) -> CubicReference:
@@ -254,6 +281,8 @@ def _convert(value: Any, hint: Any, where: str, fmeta: dict[str, Any]) -> Any:
         if value is None:
             return None
         return _convert(value, inner[0], where, fmeta)
+    if hint is UserGains:
+        return _user_gains(value, where)
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, dict):
             raise PresetError(f"{where}: expected a table, got {_show(value)}")
@@ -302,6 +331,49 @@ def _build(cls: type, table: dict[str, Any], prefix: str) -> Any:
                 f"{_join(prefix, both[0])}: give either L (g1, g2 derived from it) or g1 and g2, not both"
             )
     return cls(**kwargs)
+
+
+def _user_spec(path: list[str], label: str) -> tuple[float, float, float, str] | None:
+    """The ``tunables`` entry a ``controllers.NAME[.GAIN]`` path names (None for the NAME table);
+    an unknown controller or gain is one line naming ``label``."""
+    from stviz.control import REGISTRY, is_plugin
+
+    if len(path) < 2:
+        raise PresetError(f"{label}: {USER_TABLE} is a table of controllers; set one of their gains")
+    name = path[1]
+    if not is_plugin(name):
+        known = [n for n in REGISTRY if is_plugin(n)]
+        raise PresetError(
+            f"{label}: unknown controller {name!r} in [{USER_TABLE}.{name}] ("
+            + (f"loaded: {', '.join(known)}; " if known else "no plug-in controller is loaded; ")
+            + "load its file with --controller-file)"
+        )
+    tunables = REGISTRY[name].tunables
+    if len(path) == 2:
+        return None
+    if len(path) > 3 or path[2] not in tunables:
+        raise PresetError(
+            f"{label}: unknown key {'.'.join(path[2:])!r} in {USER_TABLE}.{name} "
+            f"(expected one of: {', '.join(tunables) or 'none: it declares no tunables'})"
+        )
+    return tunables[path[2]]
+
+
+def _user_gains(value: Any, where: str) -> UserGains:
+    """``[controllers.NAME]`` tables -> UserGains, each value checked against its tunable's range."""
+    if not isinstance(value, dict):
+        raise PresetError(f"{where}: expected a table, got {_show(value)}")
+    tables: dict[str, dict[str, float]] = {}
+    for name, table in value.items():
+        _user_spec([USER_TABLE, name], _join(where, name))
+        if not isinstance(table, dict):
+            raise PresetError(f"{_join(where, name)}: expected a table, got {_show(table)}")
+        tables[name] = {}
+        for key, v in table.items():
+            label = f"{where}.{name}.{key}"
+            lo, hi, _, _ = _user_spec([USER_TABLE, name, key], label)  # type: ignore[misc]
+            tables[name][key] = float(_check_number(v, float, label, Bounds(ge=lo, le=hi)))
+    return UserGains.from_tables(tables)
 
 
 def _join(prefix: str, key: str) -> str:
@@ -407,8 +479,17 @@ def _events(preset: Preset, entries: Any, check_hurwitz: bool) -> tuple[Event, .
 _AT_OR_AFTER_ZERO = Bounds(ge=0.0)
 
 
+def field_value(preset: Preset, key: str) -> Any:
+    """The value of the dotted ``key`` in ``preset``; a plug-in controller's gain not given is its default."""
+    return _field(preset, key)
+
+
 def _field(preset: Preset, key: str) -> Any:
-    """The value of the dotted ``key`` in ``preset``."""
+    """The value of the dotted ``key`` in ``preset`` (a plug-in gain not given: its default)."""
+    path = key.split(".")
+    if path[0] == USER_TABLE and len(path) == 3:
+        spec = _user_spec(path, key)
+        return preset.controllers.of(path[1]).get(path[2], spec[2] if spec else None)
     obj: Any = preset
     for part in key.split("."):
         obj = getattr(obj, part)
@@ -583,6 +664,10 @@ def _deep_copy(table: dict[str, Any]) -> dict[str, Any]:
 def _check_key_path(path: list[str], label: str) -> None:
     cls: Any = Preset
     for i, part in enumerate(path):
+        if cls is UserGains:
+            if _user_spec(path, label) is None:
+                raise PresetError(f"{label}: {'.'.join(path)} is a table; set one of its keys")
+            return
         if not dataclasses.is_dataclass(cls):
             raise PresetError(f"{label}: {'.'.join(path[:i])} is a value, not a table")
         names = [f.name for f in dataclasses.fields(cls)]
@@ -646,6 +731,11 @@ def to_toml(preset: Preset, header: str = "") -> str:
 
 
 def _write_table(lines: list[str], name: str, obj: Any) -> None:
+    if isinstance(obj, UserGains):
+        for controller, items in obj.values:
+            lines += ["", f"[{name}.{json.dumps(controller)}]"]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in items]
+        return
     own, sub = [], []
     skip = obj.ignored_fields() if hasattr(obj, "ignored_fields") else set()
     for f in dataclasses.fields(obj):

@@ -9,6 +9,9 @@ Two engines run the same physics and laws (``stviz.model``,
 loop of ``stviz.kernel`` (what ``kernel.control_step`` does, with the arrays
 kept between steps), the one the batch sweeps fly too; ``"reference"`` calls
 the readable Python controller classes. Tests hold them bit-identical.
+Plug-in controllers (``stviz.plugins``) always fly on the reference engine, and
+one that raises or returns NaN or inf stops its flight as a divergence that
+names it, the time and the exception.
 """
 
 from __future__ import annotations
@@ -21,11 +24,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stviz import kernel
-from stviz.control import REGISTRY, Controller, Gains, make_controller
+from stviz.control import REGISTRY, Controller, Gains, is_plugin, make_controller
+from stviz.control.base import Command
 from stviz.disturbance import DisturbanceSeries
 from stviz.model import IP, STATE_SIZE, VehicleParams, euler_from_quat, integrate, mix
 from stviz.presets import Event, Preset, PresetError, live_key, with_fields
-from stviz.reference import CubicReference
+from stviz.reference import CubicReference, RefSample
 
 # The divergence thresholds and the trace columns live in the kernel (numba needs them
 # there as constants); the reference engine uses the same ones.
@@ -81,9 +85,15 @@ class Divergence:
 
     time: float  #: s
     reason: str
+    #: a plug-in controller raised or returned NaN/inf (its code, not the flight, failed)
+    fault: bool = False
 
     def describe(self) -> str:
         return f"diverged at t = {self.time:.2f} s: {self.reason}"
+
+
+class _ControllerFault(Exception):
+    """A plug-in controller raised or returned NaN/inf; the text names it and what happened."""
 
 
 RUNNING, FINISHED, DIVERGED = "running", "finished", "diverged"
@@ -187,10 +197,11 @@ class Simulation:
         self.last_row = np.full(len(TRACE_COLUMNS), np.nan)
 
     def _make_controller(self) -> None:
-        self._cid = kernel.controller_id(self.controller_name)
+        self._plugin = is_plugin(self.controller_name)  # no compiled law: the Python object flies it
+        self._cid = -1 if self._plugin else kernel.controller_id(self.controller_name)
         self._cid2[0] = self._cid
         self._cstate[:] = 0.0
-        if self.engine == "reference":
+        if self.engine == "reference" or self._plugin:
             self.controller = make_controller(self.controller_name, self.gains, self.params, self.period)
 
     def set_controller(self, name: str) -> None:
@@ -224,14 +235,19 @@ class Simulation:
             return self.status
         if self._next_event < len(self._timeline) and self._timeline[self._next_event][0] <= self.k:
             self._apply_events()
-        if self.engine == "kernel":
+        if self.engine == "kernel" and not self._plugin:
             code = self._kernel_step()
             self.last_row = self._row3[0, 0].copy()
             ref_pos = self.last_row[_REF_COLS] if code != kernel.DIV_NONE else None
         else:
             wind0, tau0 = self.series.at(self.k)
             wind1, tau1 = self.series.at(self.k + 1)
-            ref_pos = self._reference_step(wind0, wind1, tau0, tau1)
+            try:
+                ref_pos = self._reference_step(wind0, wind1, tau0, tau1)
+            except _ControllerFault as fault:
+                self.status = DIVERGED
+                self.divergence = Divergence(self.t, str(fault), fault=True)
+                return self.status
         if self.record:
             self.trace.append(self.last_row)
         self.k += 1
@@ -279,11 +295,33 @@ class Simulation:
         t = self.t
         ref = self.reference.sample(t)
         w = self.controller.state_vector()[:2]  # the integral state this instant's law uses
-        cmd = self.controller.update(t, self.x, ref)
+        if self._plugin:
+            cmd = self._guarded_update(t, ref)
+        else:
+            cmd = self.controller.update(t, self.x, ref)
         f_cmd = mix(cmd.thrust, cmd.torque[0], cmd.torque[1], cmd.torque[2], self._p)
         self.last_row = self._row_of(t, ref.pos, cmd.thrust, cmd.torque, cmd.s, f_cmd, wind0, tau0, w)
         integrate(self.x, f_cmd, self.substeps, self.dt, wind0, wind1, tau0, tau1, self._p)
         return ref.pos
+
+    def _guarded_update(self, t: float, ref: RefSample) -> Command:
+        """A plug-in controller's command; its exception or a NaN/inf command as a :class:`_ControllerFault`."""
+        assert self.controller is not None
+        who = f"controller {self.controller_name}"
+        try:
+            cmd = self.controller.update(t, self.x.copy(), ref)  # a copy: user code cannot move the plant
+            values = np.array([cmd.thrust, *cmd.torque], dtype=float)
+        except Exception as err:  # the user's code: whatever it raises stops this flight, not the program
+            text = " ".join(str(err).split())
+            raise _ControllerFault(
+                f"{who} raised {type(err).__name__}{': ' + text if text else ''}"
+            ) from None
+        if not np.all(np.isfinite(values)):
+            raise _ControllerFault(
+                f"{who} returned a non-finite command (thrust {values[0]:g} N, torques "
+                f"{values[1]:g}, {values[2]:g}, {values[3]:g} N m)"
+            )
+        return cmd
 
     def run(self) -> str:
         """Step until finished or diverged; returns the final status."""

@@ -18,6 +18,8 @@ def leaves(cls: type, prefix: str = "") -> list[tuple[str, typing.Any, dict]]:
     for f in dataclasses.fields(cls):
         if cls is Preset and f.name == "events":
             continue  # an array of tables, not a field: tests/test_events.py checks it
+        if cls is Preset and f.name == "controllers":
+            continue  # plug-in controllers' tables, keyed by their tunables: tests/test_plugins.py checks them
         key = f"{prefix}{f.name}"
         hint = hints[f.name]
         if dataclasses.is_dataclass(hint):

@@ -41,7 +41,7 @@ from stviz.app.loop import (
     analyse,
 )
 from stviz.conditions import AxisReport
-from stviz.control import REGISTRY
+from stviz.control import REGISTRY, is_plugin
 from stviz.disturbance import WIND_MODELS
 from stviz.errors import UserError
 from stviz.presets import (
@@ -49,6 +49,7 @@ from stviz.presets import (
     Preset,
     PresetError,
     builtin_presets,
+    field_value,
     load_preset,
     parse_toml,
     preset_from_dict,
@@ -149,10 +150,26 @@ DISTURBANCE_SLIDERS = [
 
 
 def _get(preset: Preset, key: str) -> Any:
-    obj: Any = preset
-    for part in key.split("."):
-        obj = getattr(obj, part)
-    return obj
+    return field_value(preset, key)
+
+
+def plugin_tabs() -> dict[str, list[SliderSpec]]:
+    """A Gains tab per plug-in controller with tunables: a slider per gain, its range and unit its own."""
+    return {
+        name: [
+            SliderSpec(
+                f"controllers.{name}.{k}",
+                f"{k} ({unit})" if unit else k,
+                lo,
+                hi,
+                (hi - lo) / 1000,
+                f"{name}: {k}, from {lo:g} to {hi:g} {unit}",
+            )
+            for k, (lo, hi, _, unit) in cls.tunables.items()
+        ]
+        for name, cls in REGISTRY.items()
+        if is_plugin(name) and cls.tunables
+    }
 
 
 def analysis_markdown(report: dict[str, AxisReport]) -> list[str]:
@@ -388,6 +405,11 @@ class Dashboard:
                         )
                     for spec in specs:
                         self._add_slider(spec, p)
+            for tab_name, specs in plugin_tabs().items():  # plug-in controllers: their tunables
+                with tabs.add_tab(tab_name):
+                    gui.add_markdown(f"_{REGISTRY[tab_name].label}: {REGISTRY[tab_name].summary}._")
+                    for spec in specs:
+                        self._add_slider(spec, p)
 
         with gui.add_folder("Disturbance"):
             self.wind_dd = gui.add_dropdown("Wind model", list(WIND_MODELS), initial_value=p.wind.model,
@@ -474,7 +496,7 @@ class Dashboard:
         names = names or (self.loop.primary,)
         gui = self.server.gui
         empty = np.zeros(2)
-        ctrl = tuple(uplot.Series(label=n, stroke=sc.hex_color(sc.COLORS[n]), width=1.5) for n in names)
+        ctrl = tuple(uplot.Series(label=n, stroke=sc.hex_color(sc.color_of(n)), width=1.5) for n in names)
         t_series = uplot.Series(label="t (s)")
         scales = {"x": uplot.Scale(time=False)}
 
@@ -594,7 +616,7 @@ class Dashboard:
             self._vehicles, self._trails = {}, {}
             arm = snap.preset.vehicle.arm_length
             for f in snap.flights:
-                color = sc.COLORS.get(f.name, (100, 100, 100))
+                color = sc.color_of(f.name)
                 self._vehicles[f.name] = sc.add_quadrotor(
                     self.server.scene, f"/vehicles/{f.name}", color, arm, self.scale_sl.value
                 )

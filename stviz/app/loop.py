@@ -448,7 +448,18 @@ class SimLoop:
             status = f.sim.step()
             f.record()
             any_running = True
-            if status == DIVERGED and f.sim.divergence is not None:
+            if status == DIVERGED and f.sim.divergence is not None and f.sim.divergence.fault:
+                # a plug-in controller's code failed: that flight stops, the others fly on
+                others = any(g.sim.status == RUNNING for g in self.flights)
+                self.playing = self.playing and others
+                self._auto_paused = not others
+                self._notify(
+                    "error",
+                    f"{f.name} stopped at t = {f.sim.divergence.time:.2f} s: {f.sim.divergence.reason}. "
+                    + ("The other flights go on; " if others else "Paused; ")
+                    + "press Reset to fly it again.",
+                )
+            elif status == DIVERGED and f.sim.divergence is not None:
                 self.playing = False
                 self._auto_paused = True
                 self._notify(

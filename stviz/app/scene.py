@@ -19,6 +19,20 @@ COLORS: dict[str, tuple[int, int, int]] = {
     "smc-tanh": (44, 160, 44),
     "pid": (148, 103, 189),
 }
+#: plug-in controllers' colours, in the order they registered
+PLUGIN_COLORS = ((140, 86, 75), (227, 119, 194), (23, 190, 207), (188, 189, 34), (127, 127, 127))
+
+
+def color_of(name: str) -> tuple[int, int, int]:
+    """A controller's colour: the built-ins' own, a plug-in's by its place in the registry."""
+    from stviz.control import REGISTRY, is_plugin
+
+    if name in COLORS:
+        return COLORS[name]
+    plugins = [n for n in REGISTRY if is_plugin(n)]
+    return PLUGIN_COLORS[plugins.index(name) % len(PLUGIN_COLORS)] if name in plugins else (100, 100, 100)
+
+
 REFERENCE_COLOR = (30, 30, 30)
 GHOST_COLOR = (150, 190, 235)
 WIND_COLOR = (120, 80, 200)

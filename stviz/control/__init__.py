@@ -1,4 +1,9 @@
-"""Controllers: one interface (``Controller``), a registry keyed by name."""
+"""Controllers: one interface (``Controller``), a registry keyed by name.
+
+The built-ins come first, in the compiled kernel's order (``BUILTINS``); plug-in
+controllers (``stviz.plugins``: ``--controller-file``, the ``stviz.controllers``
+entry points) join after them and fly on the Python reference engine.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +17,13 @@ from stviz.model import VehicleParams
 
 #: every controller by its command-line name
 REGISTRY: dict[str, type[Controller]] = {cls.name: cls for cls in (PD, SuperTwisting, SMCSign, SMCTanh, PID)}
+#: the built-in controllers' names, the ones the compiled kernel flies
+BUILTINS: tuple[str, ...] = tuple(REGISTRY)
+
+
+def is_plugin(name: str) -> bool:
+    """Whether ``name`` is a registered plug-in controller (flown on the Python reference engine)."""
+    return name in REGISTRY and name not in BUILTINS
 
 
 def make_controller(name: str, gains: Gains, params: VehicleParams, period: float) -> Controller:
@@ -23,4 +35,14 @@ def make_controller(name: str, gains: Gains, params: VehicleParams, period: floa
     return cls(gains, params, period)
 
 
-__all__ = ["REGISTRY", "Command", "Controller", "Gains", "Observation", "make_controller", "observe"]
+__all__ = [
+    "BUILTINS",
+    "REGISTRY",
+    "Command",
+    "Controller",
+    "Gains",
+    "Observation",
+    "is_plugin",
+    "make_controller",
+    "observe",
+]

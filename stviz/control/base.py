@@ -1,12 +1,18 @@
 """The controller interface: ``reset()`` and one hot method, ``update(t, x, ref)``.
 
 Every controller shares the paper's altitude (eq 11-12) and yaw (eq 14) loops
-and differs only in how it turns the horizontal tracking errors into roll and
-pitch torques.
+(:meth:`Controller.altitude`, :meth:`Controller.yaw`, which a subclass may
+override) and differs in how it turns the horizontal tracking errors into roll
+and pitch torques (:meth:`Controller.horizontal`).
+
+Plug-in controllers (``stviz.plugins``) subclass the same class: they declare
+``tunables`` (gain -> (min, max, default, unit)), read the values in force as
+``self.gain[name]``, and may write ``horizontal(obs)`` without the thrust.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -98,11 +104,17 @@ def axis_tunables(table: str, bounds: dict[str, tuple[float, float]]) -> tuple[T
     )
 
 
+#: a plug-in controller's gain: (min, max, default, unit)
+TunableSpec = tuple[float, float, float, str]
+
+
 class Controller(ABC):
     """Base of all controllers: altitude and yaw loops, surface diagnostics.
 
     Subclasses implement :meth:`horizontal`, returning the (x, y) axis torques,
-    i.e. (pitch torque, roll torque) in N m.
+    i.e. (pitch torque, roll torque) in N m, from the :class:`Observation`;
+    ``horizontal(obs)`` or ``horizontal(obs, thrust)`` (the collective thrust, N,
+    is also ``self.thrust``).
     """
 
     name: ClassVar[str]
@@ -110,16 +122,34 @@ class Controller(ABC):
     summary: ClassVar[str]
     #: the gains ``stviz tune`` searches for this controller (altitude and yaw loops are shared: not tuned)
     tunable: ClassVar[tuple[Tunable, ...]] = ()
+    #: a plug-in controller's own gains, gain -> (min, max, default, unit): its dashboard sliders, its
+    #: ``[controllers.NAME]`` preset table, and (as ``controllers.NAME.gain``) ``tunable`` for tune and sweep
+    tunables: ClassVar[dict[str, TunableSpec]] = {}
+    _takes_thrust: ClassVar[bool] = True
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        n_args = len(inspect.signature(cls.horizontal).parameters)
+        cls._takes_thrust = n_args >= 3  # (self, obs, thrust) or (self, obs)
+        if "tunables" in cls.__dict__ and isinstance(getattr(cls, "name", None), str):
+            cls.tunable = tuple(
+                Tunable(f"controllers.{cls.name}.{k}", float(lo), float(hi), log=lo > 0 and hi >= 10 * lo)
+                for k, (lo, hi, *_rest) in cls.tunables.items()
+            )
 
     def __init__(self, gains: Gains, params: VehicleParams, period: float) -> None:
         self.params = params
         self.period = period
-        self.gains = gains
+        self.thrust = params.mass * params.gravity
+        self.t = 0.0  #: s, the time of the sample being computed (set by update)
+        self.set_gains(gains)
         self.reset()
 
     def set_gains(self, gains: Gains) -> None:
-        """Change gains live; controller state (integrals) is kept."""
+        """Change gains live; controller state (integrals) is kept. ``self.gain``: this controller's
+        ``tunables`` in force (the preset's ``[controllers.NAME]`` values over the defaults)."""
         self.gains = gains
+        self.gain = {k: float(spec[2]) for k, spec in self.tunables.items()} | gains.controllers.of(self.name)
 
     def reset(self) -> None:
         """Clear controller state (integrals). Called on reset and on a controller switch."""
@@ -131,6 +161,17 @@ class Controller(ABC):
     @abstractmethod
     def horizontal(self, obs: Observation, thrust: float) -> tuple[float, float]:
         """(x-axis torque on pitch, y-axis torque on roll) in N m, at collective ``thrust`` N."""
+
+    def altitude(self, x: NDArray[np.float64], ref: RefSample, obs: Observation) -> float:
+        """Collective thrust (N) for state ``x`` (17,): the paper's altitude PD (eq 11-12)."""
+        p, alt = self.params, self.gains.altitude
+        roll, pitch, _ = obs.euler
+        return laws.altitude_thrust(p.mass, p.gravity, x[2], x[5], ref.pos[2], alt.kp, alt.kd, roll, pitch)
+
+    def yaw(self, obs: Observation, ref: RefSample) -> float:
+        """Yaw torque (N m): the paper's yaw PD (eq 14)."""
+        yg = self.gains.yaw
+        return laws.yaw_torque(yg.a1, yg.a2, obs.euler[2], obs.rates[2], ref.yaw)
 
     def surface_gains(self, axis: int) -> tuple[float, float, float]:
         st = self.gains.super_twisting.x if axis == 0 else self.gains.super_twisting.y
@@ -145,14 +186,14 @@ class Controller(ABC):
 
     def update(self, t: float, x: NDArray[np.float64], ref: RefSample) -> Command:
         """Control sample at time t (s) for state ``x`` (17,)."""
-        p = self.params
-        obs = observe(x, ref, p.gravity)
-        roll, pitch, yaw = obs.euler
-        alt = self.gains.altitude
-        thrust = laws.altitude_thrust(p.mass, p.gravity, x[2], x[5], ref.pos[2], alt.kp, alt.kd, roll, pitch)
-        yg = self.gains.yaw
-        tau_z = laws.yaw_torque(yg.a1, yg.a2, yaw, obs.rates[2], ref.yaw)
-        tau_xaxis, tau_yaxis = self.horizontal(obs, thrust)
+        self.t = t
+        obs = observe(x, ref, self.params.gravity)
+        thrust = self.thrust = self.altitude(x, ref, obs)
+        tau_z = self.yaw(obs, ref)
+        if self._takes_thrust:
+            tau_xaxis, tau_yaxis = self.horizontal(obs, thrust)
+        else:
+            tau_xaxis, tau_yaxis = self.horizontal(obs)  # type: ignore[call-arg]
         s = np.empty(2)
         for axis in range(2):
             e = obs.errors[axis]

@@ -138,6 +138,28 @@ class SMC:
 
 
 @dataclass(frozen=True)
+class UserGains:
+    """Gains of plug-in controllers, the ``[controllers.NAME]`` tables: only the values a preset
+    or a live change gave (each controller's ``tunables`` default the rest).
+
+    ``values``: ((controller name, ((gain, value), ...)), ...), sorted, so equal tables compare equal.
+    """
+
+    values: tuple[tuple[str, tuple[tuple[str, float], ...]], ...] = ()
+
+    def of(self, name: str) -> dict[str, float]:
+        """The values given for controller ``name`` (gain -> value)."""
+        return dict(dict(self.values).get(name, ()))
+
+    @staticmethod
+    def from_tables(tables: dict[str, dict[str, float]]) -> UserGains:
+        return UserGains(tuple(sorted((n, tuple(sorted(t.items()))) for n, t in tables.items() if t)))
+
+    def as_tables(self) -> dict[str, dict[str, float]]:
+        return {name: dict(items) for name, items in self.values}
+
+
+@dataclass(frozen=True)
 class Gains:
     """Every controller's gains; each controller reads the tables it needs."""
 
@@ -147,3 +169,4 @@ class Gains:
     altitude: AltitudeGains = field(default_factory=AltitudeGains)
     yaw: YawGains = field(default_factory=YawGains)
     pid: PIDGains = field(default_factory=PIDGains)
+    controllers: UserGains = field(default_factory=UserGains)

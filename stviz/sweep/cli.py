@@ -12,7 +12,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from stviz import plugins
 from stviz.analysis import METRIC_NAMES
+from stviz.control import REGISTRY
 from stviz.sweep.cluster import connect
 from stviz.sweep.common import AXES, MAX_SEEDS, METRIC_UNITS, ProgressBar, SweepError, _fmt, _num
 from stviz.sweep.keys import parse_grid
@@ -60,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--dask", default=None, metavar="ADDRESS",
                         help="fly the chunks on this dask.distributed scheduler (e.g. tcp://127.0.0.1:8786)")  # fmt: skip
+    plugins.add_argument(parser)
 
 
 def _int_arg(text: str, name: str, lo: int, hi: int) -> int:
@@ -84,7 +87,6 @@ def _float_arg(text: str, name: str) -> float:
 
 def main(args: argparse.Namespace) -> int:
     """``stviz sweep``: 0 with a best cell, 1 if every cell diverged (outputs still written)."""
-    from stviz import kernel as K
     from stviz._jit import announce_compile
     from stviz.presets import load_preset
 
@@ -96,13 +98,11 @@ def main(args: argparse.Namespace) -> int:
         raise SweepError(
             f"--metric: unknown metric {args.metric!r}; expected one of {', '.join(METRIC_NAMES)}"
         )
-    names = (
-        [n.strip() for n in args.controller.split(",")] if args.controller != "all" else list(K.CONTROLLERS)
-    )
+    names = [n.strip() for n in args.controller.split(",")] if args.controller != "all" else list(REGISTRY)
     for name in names:
-        if name not in K.CONTROLLERS:
+        if name not in REGISTRY:
             raise SweepError(
-                f"--controller: unknown controller {name!r}; expected all or one of {', '.join(K.CONTROLLERS)}"
+                f"--controller: unknown controller {name!r}; expected all or one of {', '.join(REGISTRY)}"
             )
     if args.tuned is not None and len(names) < 2:
         raise SweepError(

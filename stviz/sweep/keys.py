@@ -78,10 +78,20 @@ def _gain_slots() -> dict[str, tuple[tuple[int, Callable[[float], float]], ...]]
 @functools.cache
 def _leaf(key: str) -> tuple[Any, dataclasses.Field[Any]] | None:
     """(type hint, dataclass field) of a dotted preset key, or None if there is no such key."""
-    from stviz.presets import Preset
+    from stviz.fields import param
+    from stviz.presets import USER_TABLE, Preset, PresetError, _user_spec
 
     cls: Any = Preset
     parts = key.split(".")
+    if parts[0] == USER_TABLE:  # a plug-in controller's gain: its tunables' range
+        try:
+            spec = _user_spec(parts, key)
+        except PresetError:
+            return None
+        if spec is None:
+            return None
+        lo, hi, default, unit = spec
+        return float, param(default, unit, f"{parts[1]} gain", ge=lo, le=hi)
     for i, part in enumerate(parts):
         if not dataclasses.is_dataclass(cls):
             return None

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stviz.analysis import settle_band
+from stviz.control import is_plugin
 from stviz.sweep.common import _KERNEL_LOCK, MAX_SERIES_PER_CHUNK, SweepError, _num
 from stviz.sweep.keys import _gain_slots, _leaf, _number_kind
 
@@ -200,7 +201,7 @@ class _Plan:
         self.substeps = max(1, int(round(self.period / s.dt)))  # as Simulation and batch_from_preset
         self.dt = self.period / self.substeps
         self.n_steps = int(math.ceil(s.duration / self.period - 1e-9))
-        self.ctrl_id = K.controller_id(controller)
+        self.ctrl_id = -1 if is_plugin(controller) else K.controller_id(controller)  # -1: stviz.sweep.pool flies it
         self.base_table = preset_table(preset)
 
         # packed gains of every cell
@@ -210,7 +211,7 @@ class _Plan:
             if not dim.gain:
                 continue
             for key in dim.keys:
-                for slot, conv in _gain_slots()[key]:
+                for slot, conv in _gain_slots().get(key, ()):  # a plug-in's gain packs into no slot
                     column = np.array([conv(v) for v in dim.values])
                     self.gains[:, slot] = column[self.idx[d]]
         g = self.gains
@@ -402,6 +403,8 @@ def _variant_of(p: Preset) -> _Variant:
 def _affects(key: str, controller: str) -> bool:
     """Does ``controller`` read the field ``key``? (The surface k1..k3 is shared by the sliding modes.)"""
     parts = key.split(".")
+    if parts[0] == "controllers":
+        return parts[1] == controller
     if parts[0] == "super_twisting":
         return controller == "super-twisting" or (
             controller.startswith("smc") and parts[2] in ("k1", "k2", "k3")

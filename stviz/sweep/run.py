@@ -11,7 +11,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from stviz import plugins
 from stviz.analysis import METRIC_NAMES
+from stviz.control import REGISTRY, is_plugin
 from stviz.fields import meta
 from stviz.sweep.cluster import _fly_on_dask
 from stviz.sweep.common import (
@@ -122,7 +124,6 @@ def run_sweep(
     preset came from) only go into the reproduce command line; when not given,
     they are found by comparing the preset with the built-in of its name.
     """
-    from stviz import kernel as K
     from stviz.presets import builtin_presets, load_preset
 
     t_start = time.perf_counter()
@@ -133,9 +134,9 @@ def run_sweep(
     elif base_overrides is None:
         source = source or (preset.name if preset.name in builtin_presets() else None)
         base_overrides = _sets_between(source, preset) if source is not None else None
-    if controller not in K.CONTROLLERS:
+    if controller not in REGISTRY:
         raise SweepError(
-            f"--controller: unknown controller {controller!r}; expected one of {', '.join(K.CONTROLLERS)}"
+            f"--controller: unknown controller {controller!r}; expected one of {', '.join(REGISTRY)}"
         )
     if axis not in AXES:
         raise SweepError(f"--axis: {axis!r} is not one of x, y, both")
@@ -180,7 +181,18 @@ def run_sweep(
     done = 0
     if progress is not None:
         progress(0, plan.n_flights)
-    if client is None:
+    if is_plugin(controller):  # no compiled law: whole flights on the reference engine, over processes
+        from stviz.sweep.pool import FlightPool
+
+        specs = [
+            (tuple(plan.cell_sets(int(c))), int(s))
+            for c, s in zip(plan.flight_cell, plan.flight_seed, strict=True)
+        ]
+        with FlightPool(plugins.loaded_files(), client) as pool:
+            m, codes = pool.fly(plan.base_table, controller, specs, metrics_from,
+                                None if progress is None else lambda d: progress(d, plan.n_flights))  # fmt: skip
+        vals, bounds = m[:, :, metric_index], [(0, plan.n_flights)]
+    elif client is None:
         for lo, hi in bounds:
             v, c = fly_chunk(plan.chunk(lo, hi), metrics_from, metric_index)
             vals[lo:hi], codes[lo:hi] = v, c

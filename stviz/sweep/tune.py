@@ -35,10 +35,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stviz.analysis import METRIC_NAMES, settle_band
-from stviz.control import REGISTRY
+from stviz.control import REGISTRY, is_plugin
 from stviz.control.base import Tunable
 from stviz.errors import UserError
-from stviz.presets import Preset, with_fields
+from stviz.presets import Preset, field_value, with_fields
 
 #: cost of a candidate outside the limits (plus its relative violation): above any feasible RMSE
 INFEASIBLE = 100.0
@@ -166,9 +166,22 @@ class _Flyer:
         self.K = K
         self.preset = preset
         self.tunables: tuple[Tunable, ...] = REGISTRY[controller].tunable
+        if not self.tunables:
+            raise TuneError(f"--controller: {controller} declares no tunable gains; nothing to tune")
+        self.pool = None
+        if is_plugin(controller):  # no compiled law: whole flights on the reference engine, over processes
+            from stviz import plugins
+            from stviz.presets import preset_table
+            from stviz.sweep.pool import FlightPool
+
+            self.pool, self.table, self.controller = (
+                FlightPool(plugins.loaded_files(), client),
+                preset_table(preset),
+                controller,
+            )
         slots = _gain_slots()
-        self.slots = [slots[t.key] for t in self.tunables]
-        self.ctrl = K.controller_id(controller)
+        self.slots = [slots.get(t.key, ()) for t in self.tunables]
+        self.ctrl = -1 if self.pool else K.controller_id(controller)
         self.seeds = list(seeds)
         s = preset.sim
         self.period = s.control_period
@@ -204,7 +217,16 @@ class _Flyer:
             wind_idx, self.tau, self.period, self.substeps, self.n_steps, self.metrics_from,
             np.tile(self.bands, (G.shape[0], 1)),
         )  # fmt: skip
-        if self.client is None:
+        if self.pool is not None:
+            from stviz.sweep.common import _num
+
+            specs = [
+                (tuple(f"{t.key}={_num(v)}" for t, v in zip(self.tunables, row, strict=True)), seed)
+                for row in values
+                for seed in self.seeds
+            ]
+            metrics, codes = self.pool.fly(self.table, self.controller, specs, self.metrics_from)
+        elif self.client is None:
             metrics, codes = fly_population(*args)
         else:
             metrics, codes = self.client.submit(fly_population, *args, pure=False).result()
@@ -278,10 +300,7 @@ def _from_unit(t: Tunable, u: float) -> float:
 
 
 def _current(preset: Preset, key: str) -> float:
-    obj: Any = preset
-    for part in key.split("."):
-        obj = getattr(obj, part)
-    return float(obj)
+    return float(field_value(preset, key))
 
 
 def population_plan(budget: int, n_seeds: int, n_params: int) -> tuple[int, int]:
@@ -375,18 +394,22 @@ def tune_controller(
     near_lo, near_hi = np.maximum(lo_u, x0u - span), np.minimum(hi_u, x0u + span)
     near = near_lo + qmc.LatinHypercube(d=len(tun), seed=rng).random(pop - 1 - n_far) * (near_hi - near_lo)
     init = np.vstack((x0u, far, near))
-    differential_evolution(
-        objective,
-        bounds,
-        seed=int(seed),
-        maxiter=generations - 1,
-        init=init,
-        updating="deferred",
-        vectorized=True,
-        polish=False,
-        tol=0.0,
-        atol=0.0,
-    )
+    try:
+        differential_evolution(
+            objective,
+            bounds,
+            seed=int(seed),
+            maxiter=generations - 1,
+            init=init,
+            updating="deferred",
+            vectorized=True,
+            polish=False,
+            tol=0.0,
+            atol=0.0,
+        )
+    finally:
+        if flyer.pool is not None:
+            flyer.pool.close()
     gains = {t.key: float(v) for t, v in zip(tun, best["values"], strict=True)}
     tuned = with_tuned_gains(preset, gains, f"stviz tune ({controller})")
     tuned = dataclasses.replace(

@@ -6,6 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
+from stviz import plugins
 from stviz.errors import UserError
 from stviz.sweep.common import ProgressBar
 
@@ -37,6 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write DIR/NAME.toml per controller and DIR/tune.json")  # fmt: skip
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="fly the generations on this Dask scheduler (pip install '.[dask]')")  # fmt: skip
+    plugins.add_argument(p)
 
 
 class _Usage(UserError):
