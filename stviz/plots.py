@@ -57,6 +57,7 @@ def figures(results: list[RunResult]) -> Iterator[tuple[Path, Any]]:
             ax.grid(alpha=0.3)
             fig.tight_layout()
             yield folder / f"error_{axis}.png", fig
+        yield folder / "diagnostics.png", diagnostics_figure(r)
     if len(results) > 1:
         fig = figure(figsize=(8, 6), dpi=110)
         axes = fig.subplots(2, 1, sharex=True)
@@ -134,3 +135,52 @@ def write_accuracy_figure(curves: list[Any], preset: str, metrics_from: float, p
     fig.tight_layout()
     fig.savefig(path)
     return path
+
+
+def diagnostics_figure(r: RunResult) -> Any:
+    """Sliding-mode diagnostics of one run: the phase portrait (s, s') per axis, and for
+    super-twisting the integral w against the matched perturbation -kappa tau_d it estimates,
+    with the measured reaching time and Moreno–Osorio's bound in the titles."""
+    from stviz.diagnostics import REACH_BAND, estimator, phase_portrait, reaching_time
+
+    tr, preset = r.sim.trace, r.sim.start
+    st = r.controller == "super-twisting"
+    fig = _figure_class()(figsize=(10, 7.6 if st else 4.0), dpi=100)
+    axes = fig.subplots(2 if st else 1, 2, squeeze=False)
+    color = COLORS.get(r.controller, "#1f77b4")
+    for col, axis in enumerate(("x", "y")):
+        ax = axes[0][col]
+        s, ds = phase_portrait(tr[f"s_{axis}"], r.sim.period)
+        ax.plot(s, ds, color=color, lw=0.6)
+        ax.plot(s[:1], ds[:1], "o", color="k", ms=4, label="t = 0")
+        ax.axvspan(-REACH_BAND, REACH_BAND, color="0.85", label=f"|s| ≤ {REACH_BAND:g} (reached)")
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.axvline(0.0, color="k", lw=0.6)
+        reach = reaching_time(tr["t"], tr[f"s_{axis}"])
+        title = (
+            f"phase portrait, {axis}: reached at {reach:.2f} s"
+            if reach is not None
+            else f"phase portrait, {axis}: never reached"
+        )
+        bound = ((r.diagnostics or {}).get(axis) or {}).get("reach_bound_s", {})
+        if bound:
+            texts = [f"{k} ℓ₂: {v:.3g} s" if v is not None else f"{k} ℓ₂: none" for k, v in bound.items()]
+            title += "\nMoreno–Osorio bound " + ", ".join(texts)
+        ax.set(xlabel=f"s_{axis} [m/s³]", ylabel=f"ṡ_{axis} [m/s⁴]", title=title)
+        ax.set_xscale("symlog", linthresh=REACH_BAND)
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+        if st:
+            ax = axes[1][col]
+            w, target = estimator(tr, preset, axis)
+            ax.plot(tr["t"], target, "k--", lw=1.4, label="−κ τ_d (matched perturbation)")
+            ax.plot(tr["t"], w, color=color, lw=1.0, label="w (super-twisting integral)")
+            err = ((r.diagnostics or {}).get(axis) or {}).get("estimator_error")
+            extra = f": error {100 * err:.1f} % RMS" if err is not None else ""
+            ax.set(xlabel="t [s]", ylabel="m/s⁴", title=f"the integral as estimator, {axis}{extra}")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+    fig.suptitle(f"{r.controller} on {preset.name}: sliding-mode diagnostics", fontsize=10)
+    fig.tight_layout()
+    return fig

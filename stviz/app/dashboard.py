@@ -430,6 +430,9 @@ class Dashboard:
             self.analysis_md = gui.add_markdown("")
         self.plots_folder = gui.add_folder("Plots")
         self._build_plots()
+        from stviz.app.diagnostics_panel import DiagnosticsPanel
+
+        self.diagnostics_panel = DiagnosticsPanel(self.server, self.loop)
         from stviz.app.sweep_panel import SweepPanel
 
         self.sweep_panel = SweepPanel(
@@ -675,6 +678,8 @@ class Dashboard:
                 self._update_plots(snap)
             if n % 10 == 0:
                 self._update_text(snap)
+        if n % 10 == 5:  # 2 Hz, outside the atomic block: it filters whole traces
+            self.diagnostics_panel.render()
         if self.vehicle_panel is not None:
             self.vehicle_panel.render(n)
         self._record_frame(snap)
