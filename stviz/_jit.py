@@ -45,7 +45,13 @@ def kernel_deps_digest() -> str:
     from pathlib import Path
 
     here = Path(__file__).resolve().parent
-    deps = [here / "model.py", here / "control" / "laws.py", here / "reference.py", here / "analysis.py"]
+    deps = [
+        here / "model.py",
+        here / "control" / "laws.py",
+        here / "reference.py",
+        here / "analysis.py",
+        here / "sensors.py",
+    ]
     return hashlib.sha256(b"".join(d.read_bytes() for d in deps if d.is_file())).hexdigest()
 
 

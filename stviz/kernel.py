@@ -34,8 +34,8 @@ row ``C_*`` (= ``stviz.sim.TRACE_COLUMNS``), metrics ``M_*`` (=
 numba's cache keys a compiled function on its own source file only: the
 kernel's cached machine code embeds the laws, the reference and the plant it
 calls; :func:`_drop_stale_cache` clears it when the digest of
-``stviz/model.py``, ``stviz/control/laws.py``, ``stviz/reference.py`` and
-``stviz/analysis.py`` changes.
+``stviz/model.py``, ``stviz/control/laws.py``, ``stviz/reference.py``,
+``stviz/analysis.py`` and ``stviz/sensors.py`` changes.
 """
 
 from __future__ import annotations
@@ -86,9 +86,6 @@ from stviz.model import (
     P_ARM,
     P_FMAX,
     P_G,
-    P_IXX,
-    P_IYY,
-    P_MASS,
     P_YAW,
     PARAM_SIZE,
     STATE_SIZE,
@@ -99,6 +96,18 @@ from stviz.model import (
     mix_values,
 )
 from stviz.reference import CubicReference, cubic_sample
+from stviz.sensors import (
+    M_IXX,
+    M_IYY,
+    M_MASS,
+    M_ON,
+    M_SIZE,
+    NOISE_SIZE,
+    check_state_width,
+    measure,
+    model_from_params,
+    sensor_state,
+)
 
 
 # The kernel's own functions use numpy's division semantics (no zero checks, as
@@ -304,7 +313,8 @@ def check_state(x: NDArray[np.float64], ref_x: float, ref_y: float, ref_z: float
 KB_G = BLOCK_ROWS  #: gains (``G_*``), GAINS_SIZE rows
 KB_R = KB_G + GAINS_SIZE  #: reference (``R_*``), REF_SIZE rows
 KB_CS = KB_R + REF_SIZE  #: controller state, CSTATE_SIZE rows
-KB_ROWS = KB_CS + CSTATE_SIZE
+KB_M = KB_CS + CSTATE_SIZE  #: controller-side settings (``stviz.sensors.M_*``), M_SIZE rows
+KB_ROWS = KB_M + M_SIZE
 
 
 @_kjit_inline
@@ -315,7 +325,13 @@ def _b(B: NDArray[np.float64], row: int, lane: int) -> float:
 # --- one control instant of one lane ------------------------------------------------
 @_kjit_inline
 def _control_lane(
-    B: NDArray[np.float64], lane: int, ctrl_id: int, k: int, period: float, row_out: NDArray[np.float64]
+    B: NDArray[np.float64],
+    lane: int,
+    ctrl_id: int,
+    k: int,
+    period: float,
+    row_out: NDArray[np.float64],
+    xm: tuple[float, ...],
 ) -> None:
     """The controller at control instant ``k`` for ``lane`` of block ``B``: what ``Simulation.step()`` does
     before it integrates.
@@ -324,12 +340,14 @@ def _control_lane(
     heading frame, runs the altitude and yaw loops and the horizontal law
     ``ctrl_id`` (``CTRL_*``), mixes, and writes the rotor command into the
     lane's rows B_F, its new controller state into rows KB_CS and the trace row
-    (ROW_SIZE,) of that instant into ``row_out``.
+    (ROW_SIZE,) of that instant into ``row_out``. The controller sees ``xm``
+    (17-tuple: the lane's state, or what ``stviz.sensors.measure`` made of it)
+    and believes the model of rows KB_M; the trace row holds the true state.
     """
     ln = lane
     t = k * period
     g = _b(B, B_P + P_G, ln)
-    iyy, ixx = _b(B, B_P + P_IYY, ln), _b(B, B_P + P_IXX, ln)
+    iyy, ixx = _b(B, KB_M + M_IYY, ln), _b(B, KB_M + M_IXX, ln)
     # reference (stviz.reference.CubicReference.sample)
     t_end = _b(B, KB_R + R_TEND, ln)
     rx, rdx, rddx, rdddx = cubic_sample(
@@ -340,14 +358,14 @@ def _control_lane(
     )
     rz = _b(B, KB_R + R_ALT, ln)
 
-    # observation in the heading frame (stviz.control.base.observe)
+    # observation in the heading frame (stviz.control.base.observe), of what the controller sees
     x = lane_state(B, ln)
-    roll, pitch, yaw = euler_from_quat(x[6], x[7], x[8], x[9])
-    droll, dpitch, dyaw = euler_rates(roll, pitch, x[10], x[11], x[12])
+    roll, pitch, yaw = euler_from_quat(xm[6], xm[7], xm[8], xm[9])
+    droll, dpitch, dyaw = euler_rates(roll, pitch, xm[10], xm[11], xm[12])
     c, s = math.cos(yaw), math.sin(yaw)
-    vx, vy = x[0] - rx, x[1] - ry
+    vx, vy = xm[0] - rx, xm[1] - ry
     ep0, ep1 = c * vx + s * vy, -s * vx + c * vy
-    vx, vy = x[3] - rdx, x[4] - rdy
+    vx, vy = xm[3] - rdx, xm[4] - rdy
     ev0, ev1 = c * vx + s * vy, -s * vx + c * vy
     ra0, ra1 = c * rddx + s * rddy, -s * rddx + c * rddy
     rj0, rj1 = c * rdddx + s * rdddy, -s * rdddx + c * rdddy
@@ -356,10 +374,10 @@ def _control_lane(
 
     # common loops (stviz.control.base.Controller.update)
     thrust = altitude_thrust(
-        _b(B, B_P + P_MASS, ln),
+        _b(B, KB_M + M_MASS, ln),
         g,
-        x[2],
-        x[5],
+        xm[2],
+        xm[5],
         rz,
         _b(B, KB_G + G_ALT_KP, ln),
         _b(B, KB_G + G_ALT_KD, ln),
@@ -446,7 +464,9 @@ def _control_lane(
     o = B_F * LANES + ln
     B[o], B[o + LANES], B[o + 2 * LANES], B[o + 3 * LANES] = f1, f2, f3, f4
 
-    # the trace row of this instant (stviz.sim.Simulation._row)
+    # the trace row of this instant (stviz.sim.Simulation._row): the true state
+    if _b(B, KB_M + M_ON, ln) != 0.0:
+        roll, pitch, yaw = euler_from_quat(x[6], x[7], x[8], x[9])
     row_out[C_T] = t
     row_out[C_X], row_out[C_Y], row_out[C_Z] = x[0], x[1], x[2]
     row_out[C_XREF], row_out[C_YREF], row_out[C_ZREF] = rx, ry, rz
@@ -562,6 +582,10 @@ def _fly(
     wind_idx: NDArray[np.int64],
     tau: NDArray[np.float64],
     tau_idx: NDArray[np.int64],
+    M: NDArray[np.float64],
+    SS: NDArray[np.float64],
+    noise: NDArray[np.float64],
+    noise_idx: NDArray[np.int64],
     d0: int,
     k0: int,
     n_steps: int,
@@ -587,6 +611,10 @@ def _fly(
     ``P`` (N, PARAM_SIZE); ``R`` (N, REF_SIZE); the wind ``wind[wind_idx[v]]``
     and torque ``tau[tau_idx[v]]``, (K, 3) series whose row i is control instant
     ``d0 + i`` (held at their last row); ``bands`` (N, 2) settling bands m.
+    The controller side (``stviz.sensors``): ``M`` (N, M_SIZE) the believed
+    model and the sensor settings; ``SS`` (N, width) the sensor state, updated
+    in place (zeros at the start of a run); the noise ``noise[noise_idx[v]]``,
+    (K', NOISE_SIZE) standard normals whose row k is control instant k.
     Outputs: ``trace`` (N, n_steps, ROW_SIZE) rows, or (0, ...) for none;
     ``metrics`` (N, 2, N_METRICS) over t >= ``metrics_from``, or (0, ...) for
     none; ``steps_out`` (N,) periods flown; ``code_out`` (N,) ``DIV_*``.
@@ -616,6 +644,8 @@ def _fly(
                 B[(KB_R + i) * LANES + ln] = R[v, i]
             for i in range(CSTATE_SIZE):
                 B[(KB_CS + i) * LANES + ln] = cstate[v, i]
+            for i in range(M_SIZE):
+                B[(KB_M + i) * LANES + ln] = M[v, i]
             lane_ctrl[ln] = ctrl[v]
             active[ln] = True
             steps_out[v] = n_steps
@@ -636,7 +666,10 @@ def _fly(
                         B[(B_W1 + i) * LANES + ln] = wind[wi, jb, i]
                         B[(B_T0 + i) * LANES + ln] = tau[ti, ta, i]
                         B[(B_T1 + i) * LANES + ln] = tau[ti, tb, i]
-                    _control_lane(B, ln, lane_ctrl[ln], k, period, rows[ln])
+                    xs = lane_state(B, ln)
+                    if M[b0 + ln, M_ON] != 0.0:  # the controller sees a measured state
+                        xs = measure(xs, M[b0 + ln], SS[b0 + ln], noise[noise_idx[b0 + ln]], k, period)
+                    _control_lane(B, ln, lane_ctrl[ln], k, period, rows[ln], xs)
             integrate_block(B, m, substeps, dt)
             for ln in range(m):
                 if not active[ln]:
@@ -698,6 +731,8 @@ _NO_TRACE = np.empty((0, 1, ROW_SIZE))
 _NO_METRICS = np.empty((0, 2, N_METRICS))
 _ONE_INDEX = np.zeros(1, dtype=np.int64)
 _NO_BANDS = np.zeros((1, 2))
+#: the noise of vehicles whose stds are all zero (never read)
+NO_NOISE = np.zeros((1, 1, NOISE_SIZE))
 
 
 def _in(a: Any, dtype: type = np.float64) -> NDArray[Any]:
@@ -756,14 +791,24 @@ def _fly_one(
     substeps: int,
     dt: float,
     rows: NDArray[np.float64],
+    M: NDArray[np.float64] | None,
+    SS: NDArray[np.float64] | None,
+    noise: NDArray[np.float64] | None,
 ) -> tuple[int, int]:
     """One vehicle through :func:`_fly` from instant ``k0``, ``rows.shape[1]`` periods, (K, 3)
-    series starting at ``k0``; the trace into ``rows`` (1, n, ROW_SIZE). Returns (periods, code)."""
+    series starting at ``k0``; the trace into ``rows`` (1, n, ROW_SIZE). Returns (periods, code).
+
+    ``M`` (M_SIZE,) controller-side settings (None: the true model, sensors off), ``SS`` its
+    sensor state (updated in place; None: a fresh one), ``noise`` (K', NOISE_SIZE) or None."""
     steps, code = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+    M2 = model_from_params(_in(P)) if M is None else _in_row(M)
+    SS2 = sensor_state(M2) if SS is None else _out_row(SS, "SS")
+    check_state_width(M2, SS2)
+    noise3 = NO_NOISE if noise is None else _in_shared(noise)[None]
     _fly(
         _out_row(x, "x"), _out_row(cstate, "cstate"), np.full(1, ctrl_id, dtype=np.int64),
         _in_row(G), _in_row(P), _in_row(R), _in_shared(wind)[None], _ONE_INDEX, _in_shared(tau)[None],
-        _ONE_INDEX,
+        _ONE_INDEX, M2, SS2, noise3, _ONE_INDEX,
         int(k0), int(k0), rows.shape[1], float(period), int(substeps), float(dt), 0.0, _NO_BANDS,
         rows, _NO_METRICS, steps, code,
     )  # fmt: skip
@@ -786,6 +831,9 @@ def control_step(
     tau0: NDArray[np.float64],
     tau1: NDArray[np.float64],
     row_out: NDArray[np.float64],
+    M: NDArray[np.float64] | None = None,
+    SS: NDArray[np.float64] | None = None,
+    noise: NDArray[np.float64] | None = None,
 ) -> int:
     """One control period from control instant ``k``: what ``Simulation.step()`` does.
 
@@ -796,11 +844,14 @@ def control_step(
     linearly from ``*0`` to ``*1``) and updates the controller state ``cstate``
     (CSTATE_SIZE,) in place. Returns the divergence code (``DIV_*``) of the new
     state: nonzero means the run diverged at t = (k + 1) * period.
-    One vehicle through the batch loop :func:`_fly`.
+    One vehicle through the batch loop :func:`_fly`. ``M``, ``SS``, ``noise``: the
+    controller side (``stviz.sensors``: settings (M_SIZE,), the sensor state kept from
+    step to step, standard normals (K, NOISE_SIZE) by control instant); default the
+    true state and model.
     """
     rows = _out_row(row_out, "row_out").reshape(1, 1, ROW_SIZE)
     wind, tau = np.stack((wind0, wind1)), np.stack((tau0, tau1))
-    return _fly_one(x, cstate, ctrl_id, G, P, R, wind, tau, k, period, substeps, dt, rows)[1]
+    return _fly_one(x, cstate, ctrl_id, G, P, R, wind, tau, k, period, substeps, dt, rows, M, SS, noise)[1]
 
 
 def simulate(
@@ -816,15 +867,18 @@ def simulate(
     wind: NDArray[np.float64],
     tau: NDArray[np.float64],
     trace_out: NDArray[np.float64],
+    M: NDArray[np.float64] | None = None,
+    noise: NDArray[np.float64] | None = None,
 ) -> tuple[int, int]:
     """Fly ``trace_out.shape[0]`` control periods (or until divergence), one trace row each.
 
     ``x`` (17,) and ``cstate`` are updated in place; ``wind``, ``tau`` (K, 3):
     m/s and N m at the control instants (held past the end, as
-    ``DisturbanceSeries.at``). Returns (rows written, divergence code).
+    ``DisturbanceSeries.at``). ``M`` (M_SIZE,), ``noise`` (K, NOISE_SIZE): the
+    controller side, as :func:`control_step` takes it. Returns (rows written, divergence code).
     """
     rows = _out_row(trace_out, "trace_out").reshape(1, trace_out.shape[0], ROW_SIZE)
-    return _fly_one(x, cstate, ctrl_id, G, P, R, wind, tau, 0, period, substeps, dt, rows)
+    return _fly_one(x, cstate, ctrl_id, G, P, R, wind, tau, 0, period, substeps, dt, rows, M, None, noise)
 
 
 # --- Python side ------------------------------------------------------------------
@@ -844,6 +898,9 @@ def run_batch(
     n_steps: int,
     metrics_from: float,
     bands: NDArray[np.float64],
+    M: NDArray[np.float64] | None = None,
+    noise: NDArray[np.float64] | None = None,
+    noise_idx: NDArray[np.int64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
     """Fly N vehicles through :func:`control_step`'s code, in parallel over blocks of vehicles (threads).
 
@@ -854,7 +911,10 @@ def run_batch(
     ``ctrl`` an int, ...). ``wind`` (S, K, 3) m/s at the control instants, vehicle
     v flies ``wind[wind_idx[v]]``; ``tau`` (K, 3) N m for every vehicle, or
     (T, K, 3) with ``tau_idx`` (N,). ``n_steps`` control periods of ``period`` s,
-    each ``substeps`` RK4 steps of ``dt`` s.
+    each ``substeps`` RK4 steps of ``dt`` s. The controller side
+    (``stviz.sensors``): ``M`` (N, M_SIZE) or (M_SIZE,), default the true model
+    with sensors off; ``noise`` (S', K, NOISE_SIZE) standard normals, vehicle v
+    seeing ``noise[noise_idx[v]]`` (default: none, for vehicles without noise).
 
     A vehicle stops at divergence; its metrics then cover the rows up to it, as
     ``stviz.results.compute_metrics`` of a diverged ``Simulation`` does.
@@ -892,14 +952,23 @@ def run_batch(
         if idx.shape != (n,) or (n and (idx.min() < 0 or idx.max() >= size)):
             raise ValueError(f"{name}: {n} indices in 0..{size - 1} expected")
     x = per_vehicle(x0, STATE_SIZE).copy()
+    P_arr = per_vehicle(P, PARAM_SIZE)
+    M_arr = _in(model_from_params(P_arr)) if M is None else per_vehicle(M, M_SIZE)
+    noise = NO_NOISE if noise is None else _in_shared(noise)
+    noise_idx = _in(np.zeros(n, dtype=np.int64) if noise_idx is None else noise_idx, np.int64)
+    if noise.ndim != 3 or noise.shape[2] != NOISE_SIZE:
+        raise ValueError(f"noise must be (S, K, {NOISE_SIZE})")
+    if noise_idx.shape != (n,) or (n and (noise_idx.min() < 0 or noise_idx.max() >= noise.shape[0])):
+        raise ValueError(f"noise_idx: {n} indices in 0..{noise.shape[0] - 1} expected")
     arrays = (
         x,
         np.zeros((n, CSTATE_SIZE)),
         ctrl_arr,
         per_vehicle(G, GAINS_SIZE),
-        per_vehicle(P, PARAM_SIZE),
+        P_arr,
         per_vehicle(R, REF_SIZE),
     )
+    SS = sensor_state(M_arr)
     bands_arr = per_vehicle(bands, 2)
     metrics = np.empty((n, 2, N_METRICS))
     steps = np.zeros(n, dtype=np.int64)
@@ -908,7 +977,7 @@ def run_batch(
     def fly(a: int, b: int) -> None:
         _fly(
             *(arr[a:b] for arr in arrays), wind, wind_idx[a:b], tau, tau_idx[a:b],
-            0, 0, int(n_steps), float(period), int(substeps), float(dt), float(metrics_from),
+            M_arr[a:b], SS[a:b], noise, noise_idx[a:b], 0, 0, int(n_steps), float(period), int(substeps), float(dt), float(metrics_from),
             bands_arr[a:b], _NO_TRACE, metrics[a:b], steps[a:b], codes[a:b],
         )  # fmt: skip
 
@@ -952,7 +1021,10 @@ class BatchSpec:
     Shapes: ``x0`` (N, 17); ``gains`` (N, GAINS_SIZE); ``ctrl`` (N,); ``params``
     (N, PARAM_SIZE); ``ref`` (N, REF_SIZE); ``wind`` (S, K, 3) m/s, one draw per
     distinct seed; ``wind_idx`` (N,); ``tau`` (K, 3) N m, the matched torque
-    (it does not depend on the seed); ``bands`` (N, 2) m.
+    (it does not depend on the seed); ``bands`` (N, 2) m. The controller side
+    (``stviz.sensors``): ``model`` (N, M_SIZE), None = the true model with
+    sensors off; ``noise`` (S', K, NOISE_SIZE) with ``noise_idx`` (N,), None =
+    no noise.
     """
 
     x0: NDArray[np.float64]
@@ -969,6 +1041,9 @@ class BatchSpec:
     n_steps: int
     bands: NDArray[np.float64]
     vehicles: list[Vehicle]
+    model: NDArray[np.float64] | None = None
+    noise: NDArray[np.float64] | None = None
+    noise_idx: NDArray[np.int64] | None = None
 
     @property
     def size(self) -> int:
@@ -992,6 +1067,9 @@ class BatchSpec:
             self.n_steps,
             metrics_from,
             self.bands,
+            self.model,
+            self.noise,
+            self.noise_idx,
         )
         return BatchResult(self.vehicles, metrics, div_time, div_code, final)
 
@@ -1057,7 +1135,8 @@ def batch_from_preset(
     flies, controller-major, then gains, then seed; without, the three lists are
     zipped (a list of length 1 goes with every vehicle). Each distinct seed is one
     ``DisturbanceSeries.generate`` draw of the preset's wind, shared by every
-    vehicle with that seed whatever its controller or gains (one seed, one wind).
+    vehicle with that seed whatever its controller or gains (one seed, one wind),
+    and so is its sensor noise when the preset's ``[sensors]`` has some.
     """
     refuse_events(preset, "a batch")
     if isinstance(controllers, str):
@@ -1105,6 +1184,11 @@ def batch_from_preset(
     reference = preset.build_reference()
     lengths = reference.lengths
     n_veh = len(combos)
+    n_steps = int(math.ceil(s.duration / period - 1e-9))
+    noise = noise_idx = None
+    if preset.sensors.noisy:
+        noise = np.stack([preset.sensor_noise(seed) for seed in distinct])
+        noise_idx = np.array([slot[seed_list[c[2]]] for c in combos], dtype=np.int64)
     return BatchSpec(
         x0=np.tile(preset.initial_state(), (n_veh, 1)),
         gains=np.ascontiguousarray(np.stack(packed)[[c[1] for c in combos]]),
@@ -1117,9 +1201,12 @@ def batch_from_preset(
         period=period,
         substeps=substeps,
         dt=period / substeps,
-        n_steps=int(math.ceil(s.duration / period - 1e-9)),
+        n_steps=n_steps,
         bands=np.tile([settle_band(lengths[0]), settle_band(lengths[1])], (n_veh, 1)),
         vehicles=[Vehicle(names[c], labels[g], seed_list[sd]) for c, g, sd in combos],
+        model=np.tile(preset.controller_settings(), (n_veh, 1)),
+        noise=noise,
+        noise_idx=noise_idx,
     )
 
 
@@ -1177,6 +1264,8 @@ def run_preset(preset: Any, controller: str, series: DisturbanceSeries | None = 
         series.wind_speed * series.wind_unit,
         series.tau,
         trace,
+        preset.controller_settings(),
+        preset.sensor_noise() if preset.sensors.noisy else None,
     )
     return KernelRun(trace[:rows], x, int(code), rows * period if code else None)
 

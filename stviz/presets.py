@@ -39,6 +39,7 @@ from stviz.errors import UserError
 from stviz.fields import Bounds, meta, param
 from stviz.model import VehicleParams, initial_state
 from stviz.reference import CubicReference
+from stviz.sensors import ControllerModel, SensorSettings, controller_side, pack_model, sensor_noise
 
 #: a preset larger than this is refused before parsing
 MAX_PRESET_BYTES = 256 * 1024
@@ -175,6 +176,10 @@ class Preset:
     controllers: UserGains = field(default_factory=UserGains)
     wind: WindSpec = field(default_factory=WindSpec)
     matched: MatchedSpec = field(default_factory=MatchedSpec)
+    #: what the controllers see (``stviz.sensors``): noise, position hold, latency
+    sensors: SensorSettings = field(default_factory=SensorSettings)
+    #: what the controllers believe: mass and inertia (default the vehicle's); the plant keeps ``vehicle``
+    controller_model: ControllerModel = field(default_factory=ControllerModel)
     #: changes during the run (``[[events]]``), applied by ``stviz.sim.Simulation`` at their steps
     events: tuple[Event, ...] = ()
 
@@ -206,6 +211,23 @@ class Preset:
     def build_disturbances(self) -> DisturbanceSeries:
         s = self.sim
         return DisturbanceSeries.generate(self.wind, self.matched, s.duration, s.control_period, s.seed)
+
+    @property
+    def n_steps(self) -> int:
+        """Control periods in the run."""
+        return int(math.ceil(self.sim.duration / self.sim.control_period - 1e-9))
+
+    def controller_settings(self) -> NDArray[np.float64]:
+        """The controller side as the kernel takes it (``stviz.sensors.M_*``): believed model, sensors."""
+        return pack_model(self.vehicle, self.controller_model, self.sensors, self.sim.control_period)
+
+    def controller_side(self) -> dict[str, Any] | None:
+        """What the controllers see and believe, for summaries (``stviz.sensors.controller_side``)."""
+        return controller_side(self.vehicle, self.controller_model, self.sensors, self.sim.control_period)
+
+    def sensor_noise(self, seed: int | None = None) -> NDArray[np.float64]:
+        """Standard normals (n_steps, 12) of ``seed``'s sensor stream (default ``sim.seed``); read-only."""
+        return sensor_noise(self.sensors, self.sim.seed if seed is None else seed, self.n_steps)
 
     def initial_state(self) -> NDArray[np.float64]:
         i = self.initial

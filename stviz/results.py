@@ -15,6 +15,7 @@ from stviz.analysis import METRIC_NAMES, AxisMetrics, axis_metrics, settle_band
 from stviz.conditions import as_json, preset_report
 from stviz.control import REGISTRY
 from stviz.presets import Preset
+from stviz.sensors import describe
 from stviz.sim import TRACE_COLUMNS, TRACE_UNITS, Simulation
 
 
@@ -43,6 +44,9 @@ class RunResult:
         }
         if sim.divergence is not None:
             out["divergence"] = {"time_s": sim.divergence.time, "reason": sim.divergence.reason}
+        side = sim.preset.controller_side()
+        if side is not None:  # what the controllers saw and believed, the latency as flown
+            out["controller_side"] = side
         out["metrics"] = {axis: m.as_dict() for axis, m in self.metrics.items()}
         if self.analysis is not None:
             out["analysis"] = self.analysis
@@ -186,6 +190,9 @@ def format_table(results: list[RunResult], metrics_from: float) -> str:
         f"RK4 dt = {first.dt * 1e3:g} ms, control T = {first.period * 1e3:g} ms, "
         f"metrics from t = {metrics_from:g} s",
     ]
+    side = describe(first.preset.controller_side())
+    if side is not None:
+        lines.append(side)
     w = 10
     head = f"{'controller':<16}{'axis':<5}" + "".join(HEADERS[m].rjust(w) for m in METRIC_NAMES)
     lines += [head, "-" * len(head)]

@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from stviz import kernel
+from stviz import kernel, sensors
 from stviz.control import REGISTRY, Controller, Gains, is_plugin, make_controller
 from stviz.control.base import Command
 from stviz.disturbance import DisturbanceSeries
@@ -155,6 +155,15 @@ class Simulation:
         self._start_series = series if series is not None else start.build_disturbances()
         self._P2 = self._p[None]
         self._R2 = kernel.pack_reference(self.reference)[None]
+        # the controller side: the believed model, the sensors, their state (kept between steps) and noise
+        #: what the Python controllers are built with: the vehicle with [controller_model]'s mass and inertia
+        self.believed: VehicleParams = start.controller_model.believed(start.vehicle)
+        self._M2 = start.controller_settings()[None]
+        self._SS2 = sensors.sensor_state(self._M2)
+        self._noise3 = np.require(start.sensor_noise()[None], np.float64, ["C"])
+        if not self._noise3.flags.writeable:  # the kept draw is read-only: the loop reads it through an alias
+            self._noise3 = kernel._in_shared(self._noise3)
+        self._sensing = bool(self._M2[0, sensors.M_ON])
         #: (step, index in the file, event), by step; events at one step in file order
         self._timeline: list[tuple[int, int, Event]] = sorted(
             ((e.step(self.period), i, e) for i, e in enumerate(start.events)), key=lambda item: item[0]
@@ -190,6 +199,7 @@ class Simulation:
         self.controller_name = self._start_controller
         self._make_controller()  # state from zero; the reference engine's controller anew, on these gains
         self.x = self.start.initial_state()
+        self._SS2[:] = 0.0  # the sensors start afresh: no held position, an empty delay line
         self.k = 0
         self.status = RUNNING
         self.divergence: Divergence | None = None
@@ -202,7 +212,7 @@ class Simulation:
         self._cid2[0] = self._cid
         self._cstate[:] = 0.0
         if self.engine == "reference" or self._plugin:
-            self.controller = make_controller(self.controller_name, self.gains, self.params, self.period)
+            self.controller = make_controller(self.controller_name, self.gains, self.believed, self.period)
 
     def set_controller(self, name: str) -> None:
         """Switch controller; its state starts from zero (the plant state is kept)."""
@@ -277,7 +287,8 @@ class Simulation:
             self._dist_of = (series, series.wind_speed)
         kernel._fly(
             self._x2, self._cs2, self._cid2, self._G2, self._P2, self._R2,
-            self._wind3, _ZERO_INDEX, self._tau3, _ZERO_INDEX, 0, self.k, 1,
+            self._wind3, _ZERO_INDEX, self._tau3, _ZERO_INDEX, self._M2, self._SS2, self._noise3, _ZERO_INDEX,
+            0, self.k, 1,
             self.period, self.substeps, self.dt, 0.0, _NO_BANDS, self._row3, _NO_METRICS,
             self._steps1, self._code1,
         )  # fmt: skip
@@ -295,21 +306,26 @@ class Simulation:
         t = self.t
         ref = self.reference.sample(t)
         w = self.controller.state_vector()[:2]  # the integral state this instant's law uses
+        seen = self.x
+        if self._sensing:  # what the sensors make of the state (stviz.sensors, as the kernel does)
+            seen = np.array(
+                sensors.measure(tuple(self.x), self._M2[0], self._SS2[0], self._noise3[0], self.k, self.period)
+            )
         if self._plugin:
-            cmd = self._guarded_update(t, ref)
+            cmd = self._guarded_update(t, seen, ref)
         else:
-            cmd = self.controller.update(t, self.x, ref)
+            cmd = self.controller.update(t, seen, ref)
         f_cmd = mix(cmd.thrust, cmd.torque[0], cmd.torque[1], cmd.torque[2], self._p)
         self.last_row = self._row_of(t, ref.pos, cmd.thrust, cmd.torque, cmd.s, f_cmd, wind0, tau0, w)
         integrate(self.x, f_cmd, self.substeps, self.dt, wind0, wind1, tau0, tau1, self._p)
         return ref.pos
 
-    def _guarded_update(self, t: float, ref: RefSample) -> Command:
+    def _guarded_update(self, t: float, seen: NDArray[np.float64], ref: RefSample) -> Command:
         """A plug-in controller's command; its exception or a NaN/inf command as a :class:`_ControllerFault`."""
         assert self.controller is not None
         who = f"controller {self.controller_name}"
         try:
-            cmd = self.controller.update(t, self.x.copy(), ref)  # a copy: user code cannot move the plant
+            cmd = self.controller.update(t, seen.copy(), ref)  # a copy: user code cannot move the plant
             values = np.array([cmd.thrust, *cmd.torque], dtype=float)
         except Exception as err:  # the user's code: whatever it raises stops this flight, not the program
             text = " ".join(str(err).split())

@@ -148,6 +148,16 @@ DISTURBANCE_SLIDERS = [
     SliderSpec("matched.bias", "matched bias (N m)", -0.2, 0.2, 0.001, "constant matched torque"),
 ]
 
+#: what the controllers see (``[sensors]``); a change starts a new run (the same seed: the same noise)
+SENSOR_SLIDERS = [
+    SliderSpec("sensors.position_std", "position σ (m)", 0.0, 2.0, 0.01, "position noise std per axis"),
+    SliderSpec("sensors.position_rate_hz", "position rate (Hz)", 0.0, 50.0, 1.0, "position fixes per second, held between (0 = every control step)"),
+    SliderSpec("sensors.velocity_std", "velocity σ (m/s)", 0.0, 1.0, 0.01, "velocity noise std per axis"),
+    SliderSpec("sensors.attitude_std_deg", "attitude σ (deg)", 0.0, 5.0, 0.05, "roll, pitch, yaw noise std"),
+    SliderSpec("sensors.rate_std_deg", "rate σ (deg/s)", 0.0, 20.0, 0.1, "body rate noise std"),
+    SliderSpec("sensors.latency_ms", "latency (ms)", 0.0, 200.0, 5.0, "measurement to control delay, rounded to whole control periods"),
+]  # fmt: skip
+
 
 def _get(preset: Preset, key: str) -> Any:
     return field_value(preset, key)
@@ -420,6 +430,10 @@ class Dashboard:
             self.seed_num = gui.add_number("Seed", p.sim.seed, min=0, max=2**31 - 1, step=1,
                                            hint="seed of the wind realisation (same for every controller)")  # fmt: skip
             self.seed_num.on_update(self._post(lambda e: SetField("sim.seed", int(e.target.value))))
+
+        with gui.add_folder("Sensors (new run)", expand_by_default=False):
+            for spec in SENSOR_SLIDERS:
+                self._add_slider(spec, p)
 
         with gui.add_folder("Analysis"):
             self.metrics_from = gui.add_number(

@@ -28,7 +28,7 @@ SHORT_KEYS = ("k1", "k2", "k3", "g1", "g2", "L")
 AXES = {"x": ("x",), "y": ("y",), "both": ("x", "y")}
 GAIN_TABLES = ("super_twisting", "smc", "pd", "altitude", "yaw", "pid", "controllers")
 #: tables whose numbers may vary over a grid (sim.* is shared by a batch; initial.* are vectors)
-SWEEPABLE_TABLES = (*GAIN_TABLES, "vehicle", "reference", "wind", "matched")
+SWEEPABLE_TABLES = (*GAIN_TABLES, "vehicle", "reference", "wind", "matched", "sensors", "controller_model")
 METRIC_UNITS = {
     "rmse": "m",
     "iae": "m s",

@@ -46,6 +46,8 @@ class _Variant:
     bands: NDArray[np.float64]
     wind: WindSpec
     matched: MatchedSpec
+    model: NDArray[np.float64]  #: the controller side (``stviz.sensors.M_*``)
+    noisy: bool  #: its sensors have noise: every seed is its own flight, even on one wind
 
 
 class _SeriesStore:
@@ -154,6 +156,9 @@ def _sweep_chunk_class() -> type:
                 self.n_steps,
                 metrics_from,
                 w(self.bands),
+                None if self.model is None else w(self.model),
+                None if self.noise is None else w(self.noise),
+                None if self.noise_idx is None else w(self.noise_idx),
             )
             return K.BatchResult(self.vehicles, metrics, div_time, div_code, final)
 
@@ -241,6 +246,8 @@ class _Plan:
         self._vparams = np.stack([v.params for v in self.variants])
         self._vref = np.stack([v.ref for v in self.variants])
         self._vbands = np.stack([v.bands for v in self.variants])
+        self._vmodel = np.stack([v.model for v in self.variants])
+        self._vnoisy = np.array([v.noisy for v in self.variants])
 
         # flights: each cell once per distinct wind among its seeds
         self.store = _SeriesStore(s.duration, self.period)
@@ -252,8 +259,10 @@ class _Plan:
         self.variant_tau = np.array([self.store.tau_id(v.matched) for v in self.variants], dtype=np.int64)
         uniq, first, inv = [], [], np.empty_like(wind_ids)
         for v in range(n_var):
-            u, f, i = np.unique(wind_ids[v], return_index=True, return_inverse=True)
-            uniq.append(u)
+            # one flight per distinct wind; with sensor noise, per seed (each seed draws its own noise)
+            keys = wind_ids[v] * len(seeds) + np.arange(len(seeds)) if self.variants[v].noisy else wind_ids[v]
+            _, f, i = np.unique(keys, return_index=True, return_inverse=True)
+            uniq.append(wind_ids[v][f])
             first.append(f)
             inv[v] = i.reshape(-1)
         n_u = np.array([len(u) for u in uniq], dtype=np.int64)
@@ -294,7 +303,7 @@ class _Plan:
             got = self.variants[int(self.cell_variant[cell])]
             same = all(
                 np.array_equal(getattr(expected, f), getattr(got, f))
-                for f in ("x0", "params", "ref", "bands")
+                for f in ("x0", "params", "ref", "bands", "model")
             )
             if not same or expected.wind != got.wind or expected.matched != got.matched:
                 raise RuntimeError(f"sweep: the preset of cell {label} differs from the --set one")  # a bug
@@ -347,6 +356,14 @@ class _Plan:
         vx0, vparams, vref, vbands = self._vx0, self._vparams, self._vref, self._vbands
         controller = self.controller
         seeds = self.flight_seed[lo:hi]
+        noise = noise_idx = None
+        noisy = self._vnoisy[var]
+        if noisy.any():  # each seed's sensor noise, as stviz.kernel.batch_from_preset draws it
+            from stviz.sensors import noise_draw
+
+            s_ids, s_idx = np.unique(seeds, return_inverse=True)
+            noise = np.stack([noise_draw(int(seed), self.n_steps) for seed in s_ids])
+            noise_idx = np.where(noisy, s_idx.reshape(-1), 0).astype(np.int64)
         sets_of: dict[int, tuple[str, ...]] = {}
         vehicles = []
         for c, seed in zip(cells.tolist(), seeds.tolist(), strict=True):
@@ -368,6 +385,9 @@ class _Plan:
             n_steps=self.n_steps,
             bands=np.ascontiguousarray(vbands[var]),
             vehicles=vehicles,
+            model=np.ascontiguousarray(self._vmodel[var]),
+            noise=noise,
+            noise_idx=noise_idx,
             tau_idx=np.ascontiguousarray(t_idx.reshape(-1), dtype=np.int64),
         )
 
@@ -397,6 +417,8 @@ def _variant_of(p: Preset) -> _Variant:
         bands=np.array([settle_band(lengths[0]), settle_band(lengths[1])]),
         wind=p.wind,
         matched=p.matched,
+        model=p.controller_settings(),
+        noisy=p.sensors.noisy,
     )
 
 

@@ -188,6 +188,11 @@ class _Flyer:
         self.substeps = max(1, int(round(self.period / s.dt)))  # as Simulation
         self.n_steps = int(math.ceil(s.duration / self.period - 1e-9))
         self.wind = wind_draws(preset.wind, s.duration, self.period, self.seeds, K.batch_threads())
+        # the controller side: believed model, sensors, and each seed's sensor noise (as batch_from_preset)
+        self.model = preset.controller_settings()
+        self.noise = (
+            np.stack([preset.sensor_noise(seed) for seed in self.seeds]) if preset.sensors.noisy else None
+        )
         self.tau = matched_torque(preset.matched, sample_times(s.duration, self.period))
         self.base = K.pack_gains(preset.gains)
         ref = preset.build_reference()
@@ -215,7 +220,7 @@ class _Flyer:
         args = (
             self.preset.initial_state(), G, self.ctrl, self.preset.vehicle.as_array(), self.ref, self.wind,
             wind_idx, self.tau, self.period, self.substeps, self.n_steps, self.metrics_from,
-            np.tile(self.bands, (G.shape[0], 1)),
+            np.tile(self.bands, (G.shape[0], 1)), self.model, self.noise, None if self.noise is None else wind_idx,
         )  # fmt: skip
         if self.pool is not None:
             from stviz.sweep.common import _num
@@ -271,8 +276,12 @@ def fly_population(
     n_steps: int,
     metrics_from: float,
     bands: NDArray[np.float64],
+    M: NDArray[np.float64] | None = None,
+    noise: NDArray[np.float64] | None = None,
+    noise_idx: NDArray[np.int64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """One generation through ``stviz.kernel.run_batch``: (metrics (N, 2, N_METRICS), divergence codes (N,)).
+    ``M``, ``noise``, ``noise_idx``: the controller side, as ``run_batch`` takes it.
 
     A plain function of arrays, so a Dask worker can run it (``--dask``) and give the same numbers.
     """
@@ -280,7 +289,7 @@ def fly_population(
 
     metrics, _, codes, _ = K.run_batch(
         x0, G, ctrl, P, R, wind, wind_idx, tau, None, period, substeps, period / substeps, n_steps,
-        metrics_from, bands,
+        metrics_from, bands, M, noise, noise_idx,
     )  # fmt: skip
     return metrics, codes
 
