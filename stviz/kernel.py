@@ -1204,7 +1204,8 @@ def batch_from_preset(
         n_steps=n_steps,
         bands=np.tile([settle_band(lengths[0]), settle_band(lengths[1])], (n_veh, 1)),
         vehicles=[Vehicle(names[c], labels[g], seed_list[sd]) for c, g, sd in combos],
-        model=np.tile(preset.controller_settings(), (n_veh, 1)),
+        # None: the controllers believe the vehicle (rows follow ``params``) and see the true state
+        model=None if preset.controller_side() is None else np.tile(preset.controller_settings(), (n_veh, 1)),
         noise=noise,
         noise_idx=noise_idx,
     )

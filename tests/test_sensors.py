@@ -145,13 +145,14 @@ def test_a_vehicle_with_sensors_flies_in_a_batch_as_it_does_alone():
     noisy = load_preset("paper-outdoor", ["sim.duration=6", *ALL_ON])
     batches = [K.batch_from_preset(p, ["pd", "super-twisting", "pid"], seeds=[3, 11]) for p in (noisy, base)]
     assert batches[0].noise is not None and batches[0].noise.shape[0] == 2
+    assert batches[1].model is None and batches[1].noise is None  # the true state and model: nothing extra
     # one batch of 12 vehicles: six with sensors and a wrong model, six without
     b0, b1 = batches
     metrics, _, _, final = K.run_batch(
         np.vstack([b0.x0, b1.x0]), np.vstack([b0.gains, b1.gains]), np.concatenate([b0.ctrl, b1.ctrl]),
         np.vstack([b0.params, b1.params]), np.vstack([b0.ref, b1.ref]), b0.wind,
         np.concatenate([b0.wind_idx, b1.wind_idx]), b0.tau, None, b0.period, b0.substeps, b0.dt, b0.n_steps,
-        1.0, np.vstack([b0.bands, b1.bands]), np.vstack([b0.model, b1.model]), b0.noise,
+        1.0, np.vstack([b0.bands, b1.bands]), np.vstack([b0.model, SN.model_from_params(b1.params)]), b0.noise,
         np.concatenate([b0.noise_idx, np.zeros(6, dtype=np.int64)]),
     )  # fmt: skip
     for i, v in enumerate(b0.vehicles + b1.vehicles):
