@@ -32,6 +32,7 @@ import contextlib
 import io
 import math
 import os
+import re
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -86,6 +87,19 @@ class FlightLog:
     position_source: str = ""  # the message the positions came from, e.g. "LOCAL_POSITION_NED"
     attitude_source: str = ""  # the message the attitude came from, e.g. "ATTITUDE"
     notes: list[str] = field(default_factory=list)  # e.g. "truncated: ..." (one line each)
+    firmware: str = ""  # e.g. "ArduCopter V4.6.2 (1ebd4d99)", "PX4 v1.6.0", when the log says it
+    t_pos_vehicle: NDArray[np.float64] | None = None  # (N,) the vehicle's own clock (boot s) per position
+    t_armed: float | None = None  # log time (s) the vehicle armed, when the log says it
+    parameters: dict[str, float] = field(default_factory=dict)  # PARAM_VALUE / PARM / ULog parameters
+    series: dict[str, Series] = field(default_factory=dict)  # every numeric field (load_log(fields=True))
+
+
+@dataclass
+class Series:
+    """One message type's numeric fields over log time: ``t`` (n,) s and ``fields`` name -> (n,)."""
+
+    t: NDArray[np.float64]
+    fields: dict[str, NDArray[np.float64]]
 
 
 # --- helpers ------------------------------------------------------------------------------------
@@ -177,6 +191,40 @@ def _empty_att() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     return np.empty(0), np.empty((0, 4))
 
 
+class _SeriesCollector:
+    """Every numeric field of every message, by type, for the inspector (``fields=True``)."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, tuple[list[str], list[int], list[tuple]]] = {}
+
+    def add(self, mtype: str, index: int, msg: Any, names: Any) -> None:
+        entry = self.rows.get(mtype)
+        if entry is None:
+            keep = [f for f in names if _is_number(getattr(msg, f, None))]
+            entry = self.rows[mtype] = (keep, [], [])
+        keep, idx, vals = entry
+        if keep:
+            idx.append(index)
+            vals.append(tuple(getattr(msg, f, math.nan) for f in keep))
+
+    def build(self, t_all: NDArray[np.float64]) -> dict[str, Series]:
+        out: dict[str, Series] = {}
+        for mtype, (keep, idx, vals) in self.rows.items():
+            if not keep or not idx:
+                continue
+            cols = list(zip(*vals, strict=True))
+            fields = {}
+            for f, col in zip(keep, cols, strict=True):
+                with contextlib.suppress(TypeError, ValueError):
+                    fields[f] = np.asarray(col, dtype=float)
+            out[mtype] = Series(t_all[np.asarray(idx, dtype=int)], fields)
+        return out
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 # --- .tlog --------------------------------------------------------------------------------------
 def _open_tlog(fname: str) -> Any:
     # mavlink_connection() would *execute* a path containing "/bin/" (its child-process mode), so
@@ -186,7 +234,24 @@ def _open_tlog(fname: str) -> Any:
     return mavutil.mavlink_connection(fname)
 
 
-def _read_tlog(path: Path, shown: str) -> FlightLog:
+#: position sources of a telemetry log, best first
+TLOG_POSITION_CHAIN = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "GPS_RAW_INT")
+#: attitude sources of a telemetry log, best first
+TLOG_ATTITUDE_CHAIN = ("ATTITUDE_QUATERNION", "ATTITUDE")
+_AUTOPILOTS = {3: "ArduPilot", 12: "PX4"}
+
+
+def version_text(word: int) -> str:
+    """MAVLink's / ULog's packed version (0xMMmmppTT) as "1.6.0" (with "-dev", "-rc" ... unless a release)."""
+    w = int(word)
+    text = f"{(w >> 24) & 0xFF}.{(w >> 16) & 0xFF}.{(w >> 8) & 0xFF}"
+    kind = w & 0xFF
+    if kind == 255:
+        return text
+    return text + {0: "-dev", 64: "-alpha", 128: "-beta", 192: "-rc"}.get(kind & 0xC0, "")
+
+
+def _read_tlog(path: Path, shown: str, keep_fields: bool = False) -> FlightLog:
     if mavutil is None:  # pragma: no cover
         raise LogError(f"{shown}: reading .tlog needs pymavlink (pip install pymavlink)")
     fname = os.fspath(path.absolute())
@@ -202,8 +267,13 @@ def _read_tlog(path: Path, shown: str) -> FlightLog:
     counts: Counter[str] = Counter()
     wall: list[float] = []  # wall-clock stamp of every decoded message
     boot: list[float] = []  # time_boot_ms (s) carried forward, NaN before the first one
-    lpn: list[tuple[int, int, float, float, float]] = []  # (message index, sysid, x, y, z)
-    gpi: list[tuple[int, int, float, float, float]] = []  # (index, sysid, lat, lon, alt)
+    lpn: list[tuple] = []  # (message index, sysid, x, y, z, boot s)
+    gpi: list[tuple] = []  # (index, sysid, lat, lon, alt, boot s)
+    gps: list[tuple] = []  # GPS_RAW_INT with a 3-D fix: (index, sysid, lat, lon, alt, boot s)
+    beats: list[tuple[int, int, bool]] = []  # vehicle HEARTBEATs: (index, sysid, armed)
+    params: dict[str, float] = {}
+    banner = version = ""
+    collector = _SeriesCollector() if keep_fields else None
     attq: list[tuple[int, int, float, float, float, float]] = []
     att: list[tuple[int, int, float, float, float]] = []
     known = 0
@@ -228,10 +298,42 @@ def _read_tlog(path: Path, shown: str) -> FlightLog:
                 last_boot = float(tb) * 1e-3
             boot.append(last_boot)
             try:
+                if collector is not None:
+                    collector.add(mtype, i, msg, msg.get_fieldnames())
                 if mtype == "LOCAL_POSITION_NED":
-                    lpn.append((i, msg.get_srcSystem(), msg.x, msg.y, msg.z))
+                    lpn.append((i, msg.get_srcSystem(), msg.x, msg.y, msg.z, msg.time_boot_ms * 1e-3))
                 elif mtype == "GLOBAL_POSITION_INT":
-                    gpi.append((i, msg.get_srcSystem(), msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3))
+                    gpi.append(
+                        (
+                            i,
+                            msg.get_srcSystem(),
+                            msg.lat * 1e-7,
+                            msg.lon * 1e-7,
+                            msg.alt * 1e-3,
+                            msg.time_boot_ms * 1e-3,
+                        )
+                    )
+                elif mtype == "GPS_RAW_INT" and msg.fix_type >= 3:
+                    gps.append(
+                        (
+                            i,
+                            msg.get_srcSystem(),
+                            msg.lat * 1e-7,
+                            msg.lon * 1e-7,
+                            msg.alt * 1e-3,
+                            msg.time_usec * 1e-6,
+                        )
+                    )
+                elif mtype == "HEARTBEAT" and msg.type not in (6, 18, 26, 27):  # not a GCS, tracker, gimbal
+                    beats.append((i, msg.get_srcSystem(), bool(msg.base_mode & 128)))
+                    if not version and msg.autopilot in _AUTOPILOTS:
+                        version = _AUTOPILOTS[msg.autopilot]
+                elif mtype == "PARAM_VALUE":
+                    params[str(msg.param_id)] = float(msg.param_value)
+                elif mtype == "STATUSTEXT" and not banner and _BANNER.match(str(msg.text)):
+                    banner = str(msg.text)
+                elif mtype == "AUTOPILOT_VERSION" and msg.flight_sw_version and " " not in version:
+                    version = f"{version or 'autopilot'} {version_text(msg.flight_sw_version)}"
                 elif mtype == "ATTITUDE_QUATERNION":
                     attq.append((i, msg.get_srcSystem(), msg.q1, msg.q2, msg.q3, msg.q4))
                 elif mtype == "ATTITUDE":
@@ -274,23 +376,26 @@ def _read_tlog(path: Path, shown: str) -> FlightLog:
         vals = np.array([r[2:] for r in sel], dtype=float)
         return t_all[idx], vals, sid
 
-    if lpn:
-        t_pos, ned, sysid = select(lpn, None)
-        ok = _finite_rows(ned)
-        t_pos, pos = t_pos[ok], np.atleast_2d(ned_to_enu(ned[ok])).reshape(-1, 3)
-        pos_src = "LOCAL_POSITION_NED"
-    elif gpi:
-        t_pos, lla, sysid = select(gpi, None)
-        pos, ok = _local_from_global(lla)
-        t_pos = t_pos[ok]
-        pos_src = "GLOBAL_POSITION_INT"
-    else:
-        t_pos, pos, sysid, pos_src = np.empty(0), np.empty((0, 3)), -1, ""
-    if len(t_pos) == 0:
+    t_pos, pos, t_veh, sysid, pos_src = np.empty(0), np.empty((0, 3)), np.empty(0), None, ""
+    for name, rows in zip(TLOG_POSITION_CHAIN, (lpn, gpi, gps), strict=True):
+        if not rows:
+            continue
+        t_pos, vals, sysid = select(rows, None)
+        if name == "LOCAL_POSITION_NED":
+            ok = _finite_rows(vals[:, :3])
+            pos = np.atleast_2d(ned_to_enu(vals[ok, :3])).reshape(-1, 3)
+        else:
+            pos, ok = _local_from_global(vals[:, :3])
+        t_pos, t_veh = t_pos[ok], vals[ok, 3]
+        if len(t_pos):
+            pos_src = name
+            break
+    if not pos_src:
         raise LogError(
-            f"{shown}: no position messages (LOCAL_POSITION_NED or GLOBAL_POSITION_INT) "
+            f"{shown}: no position messages ({', '.join(TLOG_POSITION_CHAIN)}) "
             f"among {sum(counts.values())} readable messages"
         )
+    armed = [r[0] for r in beats if r[2] and r[1] == sysid]
 
     if attq:
         t_att, q, _ = select(attq, sysid)
@@ -316,18 +421,50 @@ def _read_tlog(path: Path, shown: str) -> FlightLog:
         position_source=pos_src,
         attitude_source=att_src,
         notes=notes,
+        firmware=banner or (version if " " in version else ""),
+        t_pos_vehicle=t_veh,
+        t_armed=float(t_all[armed[0]]) if armed else None,
+        parameters=params,
+        series=collector.build(t_all) if collector is not None else {},
     )
 
 
 # --- DataFlash .bin -----------------------------------------------------------------------------
-def _read_bin(path: Path, shown: str) -> FlightLog:
+#: position sources of a DataFlash log, best first: (message, how its fields are read)
+BIN_POSITION_CHAIN = (("XKF1", "ned"), ("NKF1", "ned"), ("EKF1", "ned"), ("POS", "global"), ("GPS", "gps"))
+#: attitude sources of a DataFlash log, best first (Roll/Pitch/Yaw, degrees)
+BIN_ATTITUDE_CHAIN = ("ATT", "AHR2")
+_BIN_WANTED = {name for name, _ in BIN_POSITION_CHAIN} | set(BIN_ATTITUDE_CHAIN)
+_BANNER = re.compile(r"^(APM:\w+|Ardu\w+|Blimp|AntennaTracker|PX4)\s+V?\d+\.\d+")
+
+
+def _bin_row(mtype: str, m: Any, names: Any, cur: int) -> tuple | None:
+    """(time index, core, a, b, c, boot s) of a position or attitude message; None if unusable."""
+    boot = float(m.TimeUS) * 1e-6 if "TimeUS" in names else float(getattr(m, "TimeMS", math.nan)) * 1e-3
+    if mtype in ("XKF1", "NKF1", "EKF1"):
+        core = int(getattr(m, "C", 0)) if "C" in names else 0
+        return (cur, core, m.PN, m.PE, m.PD, boot)
+    if mtype == "GPS":
+        if int(getattr(m, "Status", 0)) < 3:  # no 3-D fix
+            return None
+        return (cur, int(getattr(m, "I", 0)) if "I" in names else 0, m.Lat, m.Lng, m.Alt, boot)
+    if mtype == "POS":
+        return (cur, 0, m.Lat, m.Lng, m.Alt, boot)
+    return (cur, 0, m.Roll, m.Pitch, m.Yaw, boot)  # ATT, AHR2
+
+
+def _read_bin(path: Path, shown: str, keep_fields: bool = False) -> FlightLog:
     if mavutil is None:  # pragma: no cover
         raise LogError(f"{shown}: reading .bin needs pymavlink (pip install pymavlink)")
     fname = os.fspath(path.absolute())
     counts: Counter[str] = Counter()
     times: list[float] = []  # _timestamp of messages that carry a time field
     cur = -1  # index in `times` of the latest time seen
-    rows: dict[str, list[tuple]] = {"XKF1": [], "NKF1": [], "POS": [], "ATT": []}
+    rows: dict[str, list[tuple]] = {name: [] for name in _BIN_WANTED}
+    params: dict[str, float] = {}
+    firmware = ""
+    armed_at = -1
+    collector = _SeriesCollector() if keep_fields else None
     notes: list[str] = []
     with _quiet():
         try:
@@ -348,16 +485,25 @@ def _read_bin(path: Path, shown: str) -> FlightLog:
                 if "TimeUS" in names or "TimeMS" in names:
                     times.append(float(m._timestamp))
                     cur = len(times) - 1
-                if mtype not in rows or cur < 0:
-                    continue
                 try:
-                    if mtype in ("XKF1", "NKF1"):
-                        core = int(getattr(m, "C", 0)) if "C" in names else 0
-                        rows[mtype].append((cur, core, m.PN, m.PE, m.PD))
-                    elif mtype == "POS":
-                        rows[mtype].append((cur, 0, m.Lat, m.Lng, m.Alt))
-                    elif mtype == "ATT":
-                        rows[mtype].append((cur, 0, m.Roll, m.Pitch, m.Yaw))
+                    if mtype == "PARM":
+                        params[str(m.Name)] = float(m.Value)
+                    elif mtype == "VER" and getattr(m, "FWS", ""):
+                        firmware = str(m.FWS)
+                    elif mtype == "MSG" and not firmware and _BANNER.match(str(m.Message)):
+                        firmware = str(m.Message)
+                    elif cur < 0:  # nothing timed yet
+                        continue
+                    elif collector is not None:
+                        collector.add(mtype, cur, m, names)
+                    if mtype in rows:
+                        row = _bin_row(mtype, m, names, cur)
+                        if row is not None:
+                            rows[mtype].append(row)
+                    elif armed_at < 0 and (
+                        (mtype == "EV" and int(m.Id) == 10) or (mtype == "ARM" and int(m.ArmState) == 1)
+                    ):
+                        armed_at = cur
                 except (AttributeError, TypeError, ValueError):  # an older layout without the field
                     pass
         except Exception as e:
@@ -379,34 +525,36 @@ def _read_bin(path: Path, shown: str) -> FlightLog:
         return t_all[index.astype(int)] - t0
 
     pos_src = ""
-    t_pos, pos = np.empty(0), np.empty((0, 3))
-    for name in ("XKF1", "NKF1", "POS"):
+    t_pos, pos, t_veh = np.empty(0), np.empty((0, 3)), np.empty(0)
+    for name, how in BIN_POSITION_CHAIN:
         r = rows[name]
         if not r:
             continue
         a = np.array(r, dtype=float)
-        a = a[a[:, 1] == a[:, 1].min()]  # one EKF core: the lowest logged
-        if name == "POS":
-            pos, ok = _local_from_global(a[:, 2:5])
-        else:
+        a = a[a[:, 1] == a[:, 1].min()]  # one EKF core (or GPS): the lowest logged
+        if how == "ned":
             ok = _finite_rows(a[:, 2:5])
-            pos = ned_to_enu(a[ok, 2:5])
-        t_pos = to_log_time(a[ok, 0])
+            pos = np.atleast_2d(ned_to_enu(a[ok, 2:5])).reshape(-1, 3)
+        else:
+            pos, ok = _local_from_global(a[:, 2:5])
+        t_pos, t_veh = to_log_time(a[ok, 0]), a[ok, 5]
         if len(t_pos):
             pos_src = name
             break
     if not pos_src:
-        raise LogError(
-            f"{shown}: no position messages (XKF1, NKF1 or POS) among {sum(counts.values())} messages"
-        )
+        chain = ", ".join(n for n, _ in BIN_POSITION_CHAIN)
+        raise LogError(f"{shown}: no position messages ({chain}) among {sum(counts.values())} messages")
 
     t_att, quat = _empty_att()
     att_src = ""
-    if rows["ATT"]:
-        a = np.array(rows["ATT"], dtype=float)
-        quat, ok = _euler_rows(np.radians(a[:, 2:5]))
-        t_att = to_log_time(a[ok, 0])
-        att_src = "ATT" if len(t_att) else ""
+    for name in BIN_ATTITUDE_CHAIN:
+        if rows[name]:
+            a = np.array(rows[name], dtype=float)
+            quat, ok = _euler_rows(np.radians(a[:, 2:5]))
+            t_att = to_log_time(a[ok, 0])
+            if len(t_att):
+                att_src = name
+                break
 
     return FlightLog(
         path=path,
@@ -421,18 +569,62 @@ def _read_bin(path: Path, shown: str) -> FlightLog:
         position_source=pos_src,
         attitude_source=att_src,
         notes=notes,
+        firmware=firmware,
+        t_pos_vehicle=t_veh,
+        t_armed=float(t_all[armed_at] - t0) if armed_at >= 0 else None,
+        parameters=params,
+        series=collector.build(t_all - t0) if collector is not None else {},
     )
 
 
 # --- PX4 .ulg -----------------------------------------------------------------------------------
-def _read_ulg(path: Path, shown: str) -> FlightLog:
+#: position topics of a ULog, best first: (topic, fields, how they are read)
+ULG_POSITION_CHAIN = (
+    ("vehicle_local_position", ("x", "y", "z"), "ned"),
+    ("vehicle_global_position", ("lat", "lon", "alt"), "global"),
+    ("vehicle_gps_position", ("lat", "lon", "alt"), "gps"),  # int 1e-7 deg, mm (PX4 < 1.14)
+    ("sensor_gps", ("latitude_deg", "longitude_deg", "altitude_msl_m"), "global"),  # PX4 >= 1.14
+)
+#: attitude topics of a ULog, best first: (topic, fields); control_state is PX4 1.5's estimator output
+ULG_ATTITUDE_CHAIN = (
+    ("vehicle_attitude", ("q[0]", "q[1]", "q[2]", "q[3]")),
+    ("control_state", ("q[0]", "q[1]", "q[2]", "q[3]")),
+    ("vehicle_attitude", ("roll", "pitch", "yaw")),  # PX4 before quaternions (< 1.5)
+)
+
+
+class _ParserLoop(RuntimeError):
+    """A parser read the same bytes over and over (not one of the errors it catches itself)."""
+
+
+class _GuardedFile(io.BytesIO):
+    """The file's bytes, for a parser that may loop on damage: reading many times the file's
+    length raises `_ParserLoop` (pyulog 1.3 seeks back forever on some truncated definitions)."""
+
+    def __init__(self, data: bytes) -> None:
+        super().__init__(data)
+        self._budget = 16 * len(data) + (1 << 20)
+
+    def read(self, n: int | None = -1) -> bytes:
+        out = super().read(n)
+        self._budget -= max(len(out), 1)
+        if self._budget < 0:
+            raise _ParserLoop("read past its budget")
+        return out
+
+
+def _read_ulg(path: Path, shown: str, keep_fields: bool = False) -> FlightLog:
     try:
         from pyulog import ULog
     except ImportError:
         raise LogError(f"{shown}: reading .ulg needs the optional pyulog (pip install pyulog)") from None
     try:
         with _quiet():
-            ulog = ULog(os.fspath(path))
+            ulog = ULog(_GuardedFile(path.read_bytes()))
+    except _ParserLoop:
+        raise LogError(
+            f"{shown}: not a readable PX4 ULog (damaged: the parser went round in circles)"
+        ) from None
     except Exception as e:
         raise LogError(f"{shown}: not a readable PX4 ULog ({_one_line(e)})") from None
 
@@ -445,9 +637,9 @@ def _read_ulg(path: Path, shown: str) -> FlightLog:
     duration = max(0.0, (int(ulog.last_timestamp) - t0_us) * 1e-6)
     notes = ["file corruption detected: read what was readable"] if ulog.file_corruption else []
 
-    def topic(name: str) -> dict[str, NDArray[Any]] | None:
+    def topic(name: str, fields: tuple[str, ...] = ()) -> dict[str, NDArray[Any]] | None:
         for d in ulog.data_list:
-            if d.name == name and d.multi_id == 0:
+            if d.name == name and d.multi_id == 0 and all(f in d.data for f in fields):
                 return d.data
         return None
 
@@ -455,42 +647,44 @@ def _read_ulg(path: Path, shown: str) -> FlightLog:
         return (d["timestamp"].astype(np.int64) - t0_us) * 1e-6
 
     pos_src = ""
-    t_pos, pos = np.empty(0), np.empty((0, 3))
-    lp = topic("vehicle_local_position")
-    if lp is not None and all(k in lp for k in ("x", "y", "z")):
-        ned = np.column_stack([lp["x"], lp["y"], lp["z"]]).astype(float)
-        ok = _finite_rows(ned)
+    t_pos, pos, t_veh = np.empty(0), np.empty((0, 3)), np.empty(0)
+    for name, fields, how in ULG_POSITION_CHAIN:
+        d = topic(name, fields)
+        if d is None:
+            continue
+        v = np.column_stack([d[f] for f in fields]).astype(float)
+        if how == "ned":
+            ok = _finite_rows(v)
+            pos = np.atleast_2d(ned_to_enu(v[ok])).reshape(-1, 3)
+        else:
+            if how == "gps":
+                v = v * (1e-7, 1e-7, 1e-3)
+            if "fix_type" in d:
+                v[d["fix_type"] < 3] = np.nan
+            pos, ok = _local_from_global(v)
         if ok.any():
-            t_pos, pos, pos_src = (
-                log_time(lp)[ok],
-                np.atleast_2d(ned_to_enu(ned[ok])),
-                "vehicle_local_position",
-            )
+            t_pos, t_veh, pos_src = log_time(d)[ok], d["timestamp"][ok] * 1e-6, name
+            break
     if not pos_src:
-        gp = topic("vehicle_global_position")
-        if gp is not None and all(k in gp for k in ("lat", "lon", "alt")):
-            pos, ok = _local_from_global(np.column_stack([gp["lat"], gp["lon"], gp["alt"]]).astype(float))
-            if ok.any():
-                t_pos, pos_src = log_time(gp)[ok], "vehicle_global_position"
-    if not pos_src:
-        raise LogError(
-            f"{shown}: no position messages (vehicle_local_position or vehicle_global_position) "
-            f"among {sum(counts.values())} logged samples"
-        )
+        chain = ", ".join(n for n, _, _ in ULG_POSITION_CHAIN)
+        raise LogError(f"{shown}: no position messages ({chain}) among {sum(counts.values())} logged samples")
 
     t_att, quat = _empty_att()
     att_src = ""
-    va = topic("vehicle_attitude")
-    if va is not None and all(f"q[{k}]" in va for k in range(4)):
-        q = np.column_stack([va[f"q[{k}]"] for k in range(4)]).astype(float)
-        quat, ok = _quats_from_rows(q)
-        t_att = log_time(va)[ok]
-        att_src = "vehicle_attitude" if len(t_att) else ""
+    for name, fields in ULG_ATTITUDE_CHAIN:
+        d = topic(name, fields)
+        if d is None:
+            continue
+        v = np.column_stack([d[f] for f in fields]).astype(float)
+        quat, ok = _quats_from_rows(v) if len(fields) == 4 else _euler_rows(v)
+        if ok.any():
+            t_att, att_src = log_time(d)[ok], name
+            break
 
     start_time: float | None = None
     for gps_name in ("vehicle_gps_position", "sensor_gps"):
-        g = topic(gps_name)
-        if g is None or "time_utc_usec" not in g:
+        g = topic(gps_name, ("time_utc_usec",))
+        if g is None:
             continue
         good = np.flatnonzero(g["time_utc_usec"] > 0)
         if len(good):
@@ -498,6 +692,32 @@ def _read_ulg(path: Path, shown: str) -> FlightLog:
             offset_us = int(g["time_utc_usec"][k]) - int(g["timestamp"][k])
             start_time = (t0_us + offset_us) * 1e-6
             break
+
+    t_armed = None
+    for name, field_name, value in (("vehicle_status", "arming_state", 2), ("actuator_armed", "armed", 1)):
+        d = topic(name, (field_name,))
+        if d is not None:
+            hit = np.flatnonzero(d[field_name] == value)
+            if len(hit):
+                t_armed = float(log_time(d)[hit[0]])
+                break
+
+    info = ulog.msg_info_dict
+    firmware = ""
+    if info.get("ver_sw_release"):
+        firmware = f"{info.get('sys_name', 'PX4')} v{version_text(int(info['ver_sw_release']))}"
+    elif info.get("ver_sw"):
+        firmware = f"{info.get('sys_name', 'PX4')} {str(info['ver_sw'])[:8]}"
+    series: dict[str, Series] = {}
+    if keep_fields:
+        for d in ulog.data_list:
+            key = d.name if d.multi_id == 0 else f"{d.name}[{d.multi_id}]"
+            fields = {
+                k: np.asarray(v, dtype=float)
+                for k, v in d.data.items()
+                if k != "timestamp" and v.dtype.kind in "iufb"
+            }
+            series[key] = Series(log_time(d.data), fields)
 
     return FlightLog(
         path=path,
@@ -512,12 +732,21 @@ def _read_ulg(path: Path, shown: str) -> FlightLog:
         position_source=pos_src,
         attitude_source=att_src,
         notes=notes,
+        firmware=firmware,
+        t_pos_vehicle=np.asarray(t_veh, dtype=float),
+        t_armed=t_armed,
+        parameters={str(k): float(v) for k, v in ulog.initial_parameters.items()},
+        series=series,
     )
 
 
 # --- public -------------------------------------------------------------------------------------
-def load_log(path: str | os.PathLike[str]) -> FlightLog:
-    """Read a .tlog, DataFlash .bin or PX4 .ulg flight log; LogError (one line) if it cannot."""
+def load_log(path: str | os.PathLike[str], fields: bool = False) -> FlightLog:
+    """Read a .tlog, DataFlash .bin or PX4 .ulg flight log; LogError (one line) if it cannot.
+
+    ``fields``: also keep every numeric field of every message type (`FlightLog.series`, for the
+    inspector); it makes reading a DataFlash or telemetry log about twice as slow.
+    """
     shown = os.fspath(path)
     p = Path(shown)
     kind = KINDS.get(p.suffix.lower())
@@ -537,7 +766,7 @@ def load_log(path: str | os.PathLike[str]) -> FlightLog:
         raise LogError(f"{shown}: empty file")
     reader = {"tlog": _read_tlog, "bin": _read_bin, "ulg": _read_ulg}[kind]
     try:
-        return reader(p, shown)
+        return reader(p, shown, fields)
     except LogError:
         raise
     except (MemoryError, KeyboardInterrupt):
@@ -566,6 +795,10 @@ def summary_of(log: FlightLog) -> dict[str, Any]:
         "attitude_samples": len(log.t_att),
         "position_source": log.position_source,
         "attitude_source": log.attitude_source,
+        "firmware": log.firmware or None,
+        "armed_at_s": log.t_armed,
+        "parameter_count": len(log.parameters),
+        "notes": list(log.notes),
     }
 
 
@@ -574,6 +807,8 @@ def summarize(path: str | os.PathLike[str]) -> dict[str, Any]:
 
     {"file", "kind", "duration_s", "start_time", "message_counts": {type: n},
      "rates_hz": {type: n / duration_s}, "position_enu_range": {"min": [x, y, z], "max": [...]},
-     "pose_samples": N, "attitude_samples": M, "position_source", "attitude_source"}.
+     "pose_samples": N, "attitude_samples": M, "position_source", "attitude_source",
+     "firmware" (None when the log does not say), "armed_at_s" (log time, or None),
+     "parameter_count", "notes"}.
     """
     return summary_of(load_log(path))
