@@ -27,9 +27,12 @@ One compiled loop also means one compile on first run.
 Packed layouts (indices are module constants): the gains vector ``G_*``
 (:func:`pack_gains`), the reference vector ``R_*`` (:func:`pack_reference`), the
 vehicle parameters ``stviz.model.P_*`` (``VehicleParams.as_array``), a trace
-row ``C_*`` (= ``stviz.sim.TRACE_COLUMNS``), metrics ``M_*`` (=
-``stviz.analysis.METRIC_NAMES``). Controller ids are positions in
-``stviz.control.BUILTINS``.
+row ``C_*`` (= ``stviz.sim.TRACE_COLUMNS``), metrics ``SIDE_*`` (=
+``stviz.analysis.METRIC_NAMES``), the controller side ``stviz.sensors.SIDE_*``
+(what the controllers believe and how they measure: :func:`_fly` hands
+``stviz.sensors.measure``'s measured state to :func:`_control_lane` when
+sensors are on, the lane's true state otherwise). Controller ids are positions
+in ``stviz.control.BUILTINS``.
 
 numba's cache keys a compiled function on its own source file only: the
 kernel's cached machine code embeds the laws, the reference and the plant it
@@ -97,12 +100,12 @@ from stviz.model import (
 )
 from stviz.reference import CubicReference, cubic_sample
 from stviz.sensors import (
-    M_IXX,
-    M_IYY,
-    M_MASS,
-    M_ON,
-    M_SIZE,
     NOISE_SIZE,
+    SIDE_IXX,
+    SIDE_IYY,
+    SIDE_MASS,
+    SIDE_ON,
+    SIDE_SIZE,
     check_state_width,
     measure,
     model_from_params,
@@ -313,8 +316,8 @@ def check_state(x: NDArray[np.float64], ref_x: float, ref_y: float, ref_z: float
 KB_G = BLOCK_ROWS  #: gains (``G_*``), GAINS_SIZE rows
 KB_R = KB_G + GAINS_SIZE  #: reference (``R_*``), REF_SIZE rows
 KB_CS = KB_R + REF_SIZE  #: controller state, CSTATE_SIZE rows
-KB_M = KB_CS + CSTATE_SIZE  #: controller-side settings (``stviz.sensors.M_*``), M_SIZE rows
-KB_ROWS = KB_M + M_SIZE
+KB_SIDE = KB_CS + CSTATE_SIZE  #: controller-side settings (``stviz.sensors.SIDE_*``), SIDE_SIZE rows
+KB_ROWS = KB_SIDE + SIDE_SIZE
 
 
 @_kjit_inline
@@ -342,12 +345,12 @@ def _control_lane(
     lane's rows B_F, its new controller state into rows KB_CS and the trace row
     (ROW_SIZE,) of that instant into ``row_out``. The controller sees ``xm``
     (17-tuple: the lane's state, or what ``stviz.sensors.measure`` made of it)
-    and believes the model of rows KB_M; the trace row holds the true state.
+    and believes the model of rows KB_SIDE; the trace row holds the true state.
     """
     ln = lane
     t = k * period
     g = _b(B, B_P + P_G, ln)
-    iyy, ixx = _b(B, KB_M + M_IYY, ln), _b(B, KB_M + M_IXX, ln)
+    iyy, ixx = _b(B, KB_SIDE + SIDE_IYY, ln), _b(B, KB_SIDE + SIDE_IXX, ln)
     # reference (stviz.reference.CubicReference.sample)
     t_end = _b(B, KB_R + R_TEND, ln)
     rx, rdx, rddx, rdddx = cubic_sample(
@@ -374,7 +377,7 @@ def _control_lane(
 
     # common loops (stviz.control.base.Controller.update)
     thrust = altitude_thrust(
-        _b(B, KB_M + M_MASS, ln),
+        _b(B, KB_SIDE + SIDE_MASS, ln),
         g,
         xm[2],
         xm[5],
@@ -465,7 +468,7 @@ def _control_lane(
     B[o], B[o + LANES], B[o + 2 * LANES], B[o + 3 * LANES] = f1, f2, f3, f4
 
     # the trace row of this instant (stviz.sim.Simulation._row): the true state
-    if _b(B, KB_M + M_ON, ln) != 0.0:
+    if _b(B, KB_SIDE + SIDE_ON, ln) != 0.0:
         roll, pitch, yaw = euler_from_quat(x[6], x[7], x[8], x[9])
     row_out[C_T] = t
     row_out[C_X], row_out[C_Y], row_out[C_Z] = x[0], x[1], x[2]
@@ -611,7 +614,7 @@ def _fly(
     ``P`` (N, PARAM_SIZE); ``R`` (N, REF_SIZE); the wind ``wind[wind_idx[v]]``
     and torque ``tau[tau_idx[v]]``, (K, 3) series whose row i is control instant
     ``d0 + i`` (held at their last row); ``bands`` (N, 2) settling bands m.
-    The controller side (``stviz.sensors``): ``M`` (N, M_SIZE) the believed
+    The controller side (``stviz.sensors``): ``M`` (N, SIDE_SIZE) the believed
     model and the sensor settings; ``SS`` (N, width) the sensor state, updated
     in place (zeros at the start of a run); the noise ``noise[noise_idx[v]]``,
     (K', NOISE_SIZE) standard normals whose row k is control instant k.
@@ -644,8 +647,8 @@ def _fly(
                 B[(KB_R + i) * LANES + ln] = R[v, i]
             for i in range(CSTATE_SIZE):
                 B[(KB_CS + i) * LANES + ln] = cstate[v, i]
-            for i in range(M_SIZE):
-                B[(KB_M + i) * LANES + ln] = M[v, i]
+            for i in range(SIDE_SIZE):
+                B[(KB_SIDE + i) * LANES + ln] = M[v, i]
             lane_ctrl[ln] = ctrl[v]
             active[ln] = True
             steps_out[v] = n_steps
@@ -667,7 +670,7 @@ def _fly(
                         B[(B_T0 + i) * LANES + ln] = tau[ti, ta, i]
                         B[(B_T1 + i) * LANES + ln] = tau[ti, tb, i]
                     xs = lane_state(B, ln)
-                    if M[b0 + ln, M_ON] != 0.0:  # the controller sees a measured state
+                    if M[b0 + ln, SIDE_ON] != 0.0:  # the controller sees a measured state
                         xs = measure(xs, M[b0 + ln], SS[b0 + ln], noise[noise_idx[b0 + ln]], k, period)
                     _control_lane(B, ln, lane_ctrl[ln], k, period, rows[ln], xs)
             integrate_block(B, m, substeps, dt)
@@ -798,7 +801,7 @@ def _fly_one(
     """One vehicle through :func:`_fly` from instant ``k0``, ``rows.shape[1]`` periods, (K, 3)
     series starting at ``k0``; the trace into ``rows`` (1, n, ROW_SIZE). Returns (periods, code).
 
-    ``M`` (M_SIZE,) controller-side settings (None: the true model, sensors off), ``SS`` its
+    ``M`` (SIDE_SIZE,) controller-side settings (None: the true model, sensors off), ``SS`` its
     sensor state (updated in place; None: a fresh one), ``noise`` (K', NOISE_SIZE) or None."""
     steps, code = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
     M2 = model_from_params(_in(P)) if M is None else _in_row(M)
@@ -845,7 +848,7 @@ def control_step(
     (CSTATE_SIZE,) in place. Returns the divergence code (``DIV_*``) of the new
     state: nonzero means the run diverged at t = (k + 1) * period.
     One vehicle through the batch loop :func:`_fly`. ``M``, ``SS``, ``noise``: the
-    controller side (``stviz.sensors``: settings (M_SIZE,), the sensor state kept from
+    controller side (``stviz.sensors``: settings (SIDE_SIZE,), the sensor state kept from
     step to step, standard normals (K, NOISE_SIZE) by control instant); default the
     true state and model.
     """
@@ -874,7 +877,7 @@ def simulate(
 
     ``x`` (17,) and ``cstate`` are updated in place; ``wind``, ``tau`` (K, 3):
     m/s and N m at the control instants (held past the end, as
-    ``DisturbanceSeries.at``). ``M`` (M_SIZE,), ``noise`` (K, NOISE_SIZE): the
+    ``DisturbanceSeries.at``). ``M`` (SIDE_SIZE,), ``noise`` (K, NOISE_SIZE): the
     controller side, as :func:`control_step` takes it. Returns (rows written, divergence code).
     """
     rows = _out_row(trace_out, "trace_out").reshape(1, trace_out.shape[0], ROW_SIZE)
@@ -912,7 +915,7 @@ def run_batch(
     v flies ``wind[wind_idx[v]]``; ``tau`` (K, 3) N m for every vehicle, or
     (T, K, 3) with ``tau_idx`` (N,). ``n_steps`` control periods of ``period`` s,
     each ``substeps`` RK4 steps of ``dt`` s. The controller side
-    (``stviz.sensors``): ``M`` (N, M_SIZE) or (M_SIZE,), default the true model
+    (``stviz.sensors``): ``M`` (N, SIDE_SIZE) or (SIDE_SIZE,), default the true model
     with sensors off; ``noise`` (S', K, NOISE_SIZE) standard normals, vehicle v
     seeing ``noise[noise_idx[v]]`` (default: none, for vehicles without noise).
 
@@ -920,7 +923,7 @@ def run_batch(
     ``stviz.results.compute_metrics`` of a diverged ``Simulation`` does.
 
     Returns ``metrics`` (N, 2, N_METRICS), x then y, over the samples with
-    t >= metrics_from (indices ``M_*``; a settling time never reached is NaN),
+    t >= metrics_from (indices ``SIDE_*``; a settling time never reached is NaN),
     ``div_time`` (N,) s or NaN, ``div_code`` (N,) ``DIV_*``, ``final_state`` (N, 17).
     Threads: :func:`batch_threads`.
     """
@@ -953,7 +956,7 @@ def run_batch(
             raise ValueError(f"{name}: {n} indices in 0..{size - 1} expected")
     x = per_vehicle(x0, STATE_SIZE).copy()
     P_arr = per_vehicle(P, PARAM_SIZE)
-    M_arr = _in(model_from_params(P_arr)) if M is None else per_vehicle(M, M_SIZE)
+    M_arr = _in(model_from_params(P_arr)) if M is None else per_vehicle(M, SIDE_SIZE)
     noise = NO_NOISE if noise is None else _in_shared(noise)
     noise_idx = _in(np.zeros(n, dtype=np.int64) if noise_idx is None else noise_idx, np.int64)
     if noise.ndim != 3 or noise.shape[2] != NOISE_SIZE:
@@ -1022,7 +1025,7 @@ class BatchSpec:
     (N, PARAM_SIZE); ``ref`` (N, REF_SIZE); ``wind`` (S, K, 3) m/s, one draw per
     distinct seed; ``wind_idx`` (N,); ``tau`` (K, 3) N m, the matched torque
     (it does not depend on the seed); ``bands`` (N, 2) m. The controller side
-    (``stviz.sensors``): ``model`` (N, M_SIZE), None = the true model with
+    (``stviz.sensors``): ``model`` (N, SIDE_SIZE), None = the true model with
     sensors off; ``noise`` (S', K, NOISE_SIZE) with ``noise_idx`` (N,), None =
     no noise.
     """
@@ -1078,7 +1081,7 @@ class BatchSpec:
 class BatchResult:
     """Per-vehicle results of :meth:`BatchSpec.run`.
 
-    ``metrics`` (N, 2, N_METRICS) for x then y (``M_*``, NaN settling = never);
+    ``metrics`` (N, 2, N_METRICS) for x then y (``SIDE_*``, NaN settling = never);
     ``div_time`` (N,) s, NaN if the vehicle did not diverge; ``div_code`` (N,)
     ``DIV_*``; ``final_state`` (N, 17).
     """

@@ -218,7 +218,7 @@ class Preset:
         return int(math.ceil(self.sim.duration / self.sim.control_period - 1e-9))
 
     def controller_settings(self) -> NDArray[np.float64]:
-        """The controller side as the kernel takes it (``stviz.sensors.M_*``): believed model, sensors."""
+        """The controller side as the kernel takes it (``stviz.sensors.SIDE_*``): believed model, sensors."""
         return pack_model(self.vehicle, self.controller_model, self.sensors, self.sim.control_period)
 
     def controller_side(self) -> dict[str, Any] | None:

@@ -22,7 +22,7 @@ scaled by the stds, so every controller of a comparison sees one realisation.
 With every setting at zero the controllers get the true state itself
 (:func:`sensors_active` is false and nothing here runs).
 
-Packed layouts: the controller-side settings ``M_*`` (:func:`pack_model`, one
+Packed layouts: the controller-side settings ``SIDE_*`` (:func:`pack_model`, one
 row per vehicle) and the persistent sensor state ``SS_*`` (:func:`sensor_state`).
 """
 
@@ -154,12 +154,12 @@ def describe(side: dict[str, Any] | None) -> str | None:
 
 
 # --- controller-side settings, one row per vehicle ------------------------------------
-M_MASS, M_IXX, M_IYY, M_IZZ = range(4)  #: the believed model (kg, kg m^2)
-M_ON = 4  #: 1.0 when the controllers see a measured state, 0.0 for the true one
-M_POS_STD, M_VEL_STD, M_ATT_STD, M_RATE_STD = range(5, 9)  #: m, m/s, rad, rad/s
-M_POS_RATE = 9  #: position updates per second (0 = every instant)
-M_DELAY = 10  #: latency in whole control periods D
-M_SIZE = 11
+SIDE_MASS, SIDE_IXX, SIDE_IYY, SIDE_IZZ = range(4)  #: the believed model (kg, kg m^2)
+SIDE_ON = 4  #: 1.0 when the controllers see a measured state, 0.0 for the true one
+SIDE_POS_STD, SIDE_VEL_STD, SIDE_ATT_STD, SIDE_RATE_STD = range(5, 9)  #: m, m/s, rad, rad/s
+SIDE_POS_RATE = 9  #: position updates per second (0 = every instant)
+SIDE_DELAY = 10  #: latency in whole control periods D
+SIDE_SIZE = 11
 
 # --- persistent sensor state, one row per vehicle -------------------------------------
 SS_INIT = 0  #: 0 until the first measurement, then 1
@@ -175,39 +175,47 @@ SENSOR_STREAM = 1
 def pack_model(
     vehicle: VehicleParams, model: ControllerModel, sensors: SensorSettings, period: float
 ) -> NDArray[np.float64]:
-    """Controller-side settings (M_SIZE,) indexed by ``M_*``, for control period ``period`` s."""
+    """Controller-side settings (SIDE_SIZE,) indexed by ``SIDE_*``, for control period ``period`` s."""
     believed = model.believed(vehicle)
-    m = np.zeros(M_SIZE)
-    m[M_MASS] = believed.mass
-    m[M_IXX], m[M_IYY], m[M_IZZ] = believed.inertia
-    m[M_ON] = 1.0 if sensors.active() else 0.0
-    m[M_POS_STD], m[M_VEL_STD] = sensors.position_std, sensors.velocity_std
-    m[M_ATT_STD], m[M_RATE_STD] = math.radians(sensors.attitude_std_deg), math.radians(sensors.rate_std_deg)
-    m[M_POS_RATE] = sensors.position_rate_hz
-    m[M_DELAY] = sensors.delay_periods(period)
+    m = np.zeros(SIDE_SIZE)
+    m[SIDE_MASS] = believed.mass
+    m[SIDE_IXX], m[SIDE_IYY], m[SIDE_IZZ] = believed.inertia
+    m[SIDE_ON] = 1.0 if sensors.active() else 0.0
+    m[SIDE_POS_STD], m[SIDE_VEL_STD] = sensors.position_std, sensors.velocity_std
+    m[SIDE_ATT_STD], m[SIDE_RATE_STD] = (
+        math.radians(sensors.attitude_std_deg),
+        math.radians(sensors.rate_std_deg),
+    )
+    m[SIDE_POS_RATE] = sensors.position_rate_hz
+    m[SIDE_DELAY] = sensors.delay_periods(period)
     return m
 
 
 def model_from_params(P: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Settings (N, M_SIZE) for vehicles ``P`` (N, PARAM_SIZE): the true model, sensors off."""
+    """Settings (N, SIDE_SIZE) for vehicles ``P`` (N, PARAM_SIZE): the true model, sensors off."""
     from stviz.model import P_IXX, P_IYY, P_IZZ, P_MASS
 
     P = np.atleast_2d(P)
-    m = np.zeros((P.shape[0], M_SIZE))
-    m[:, M_MASS], m[:, M_IXX], m[:, M_IYY], m[:, M_IZZ] = P[:, P_MASS], P[:, P_IXX], P[:, P_IYY], P[:, P_IZZ]
+    m = np.zeros((P.shape[0], SIDE_SIZE))
+    m[:, SIDE_MASS], m[:, SIDE_IXX], m[:, SIDE_IYY], m[:, SIDE_IZZ] = (
+        P[:, P_MASS],
+        P[:, P_IXX],
+        P[:, P_IYY],
+        P[:, P_IZZ],
+    )
     return m
 
 
 def sensor_state(M: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A fresh sensor state (N, width) for settings ``M`` (N, M_SIZE): room for the longest delay."""
+    """A fresh sensor state (N, width) for settings ``M`` (N, SIDE_SIZE): room for the longest delay."""
     M = np.atleast_2d(M)
-    delay = int(M[:, M_DELAY].max()) if M.shape[0] and M[:, M_ON].any() else 0
+    delay = int(M[:, SIDE_DELAY].max()) if M.shape[0] and M[:, SIDE_ON].any() else 0
     return np.zeros((M.shape[0], SS_RING + (delay + 1) * MEAS_SIZE))
 
 
 def check_state_width(M: NDArray[np.float64], SS: NDArray[np.float64]) -> None:
     """Refuse a sensor state too narrow for the delays of ``M`` (the compiled loop does not check)."""
-    delays = M[:, M_DELAY][M[:, M_ON] != 0.0]
+    delays = M[:, SIDE_DELAY][M[:, SIDE_ON] != 0.0]
     if delays.size and SS.shape[1] < SS_RING + (int(delays.max()) + 1) * MEAS_SIZE:
         raise ValueError(
             f"sensor state of width {SS.shape[1]} too narrow for a delay of {int(delays.max())} periods"
@@ -244,40 +252,40 @@ def measure(
 ) -> tuple[float, ...]:
     """The measured state (17-tuple) the controller uses at control instant ``k``.
 
-    ``x`` the true state (17-tuple); ``M`` (M_SIZE,) settings; ``SS`` the
+    ``x`` the true state (17-tuple); ``M`` (SIDE_SIZE,) settings; ``SS`` the
     vehicle's sensor state, updated in place (zeros before the first call);
     ``noise`` (K, NOISE_SIZE) standard normals, row min(k, K - 1) for instant k;
     ``period`` s. See the module docstring for what each part does.
     """
     kk = min(k, noise.shape[0] - 1)
     first = SS[SS_INIT] == 0.0
-    rate = M[M_POS_RATE]
+    rate = M[SIDE_POS_RATE]
     fresh = first or rate <= 0.0
     if not fresh:  # a position update arrived since the last instant
         fresh = math.floor(k * period * rate + 1e-9) != math.floor((k - 1) * period * rate + 1e-9)
     if fresh:
-        sp = M[M_POS_STD]
+        sp = M[SIDE_POS_STD]
         if sp > 0.0:
             SS[SS_HELD], SS[SS_HELD + 1] = x[0] + sp * noise[kk, 0], x[1] + sp * noise[kk, 1]
             SS[SS_HELD + 2] = x[2] + sp * noise[kk, 2]
         else:
             SS[SS_HELD], SS[SS_HELD + 1], SS[SS_HELD + 2] = x[0], x[1], x[2]
     p0, p1, p2 = SS[SS_HELD], SS[SS_HELD + 1], SS[SS_HELD + 2]
-    sv = M[M_VEL_STD]
+    sv = M[SIDE_VEL_STD]
     v0, v1, v2 = x[3], x[4], x[5]
     if sv > 0.0:
         v0, v1, v2 = v0 + sv * noise[kk, 3], v1 + sv * noise[kk, 4], v2 + sv * noise[kk, 5]
     q0, q1, q2, q3 = x[6], x[7], x[8], x[9]
-    sa = M[M_ATT_STD]
+    sa = M[SIDE_ATT_STD]
     if sa > 0.0:
         roll, pitch, yaw = euler_from_quat(q0, q1, q2, q3)
         q = quat_from_euler(roll + sa * noise[kk, 6], pitch + sa * noise[kk, 7], yaw + sa * noise[kk, 8])
         q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
     w0, w1, w2 = x[10], x[11], x[12]
-    sr = M[M_RATE_STD]
+    sr = M[SIDE_RATE_STD]
     if sr > 0.0:
         w0, w1, w2 = w0 + sr * noise[kk, 9], w1 + sr * noise[kk, 10], w2 + sr * noise[kk, 11]
-    d = int(M[M_DELAY])
+    d = int(M[SIDE_DELAY])
     if d > 0:
         size = d + 1
         if first:  # before the first instant: the first measurement
@@ -300,8 +308,8 @@ def measure(
 
 __all__ = [
     "MAX_LATENCY_MS",
-    "M_SIZE",
     "NOISE_SIZE",
+    "SIDE_SIZE",
     "ControllerModel",
     "SensorSettings",
     "measure",

@@ -163,7 +163,7 @@ class Simulation:
         self._noise3 = np.require(start.sensor_noise()[None], np.float64, ["C"])
         if not self._noise3.flags.writeable:  # the kept draw is read-only: the loop reads it through an alias
             self._noise3 = kernel._in_shared(self._noise3)
-        self._sensing = bool(self._M2[0, sensors.M_ON])
+        self._sensing = bool(self._M2[0, sensors.SIDE_ON])
         #: (step, index in the file, event), by step; events at one step in file order
         self._timeline: list[tuple[int, int, Event]] = sorted(
             ((e.step(self.period), i, e) for i, e in enumerate(start.events)), key=lambda item: item[0]
@@ -309,7 +309,9 @@ class Simulation:
         seen = self.x
         if self._sensing:  # what the sensors make of the state (stviz.sensors, as the kernel does)
             seen = np.array(
-                sensors.measure(tuple(self.x), self._M2[0], self._SS2[0], self._noise3[0], self.k, self.period)
+                sensors.measure(
+                    tuple(self.x), self._M2[0], self._SS2[0], self._noise3[0], self.k, self.period
+                )
             )
         if self._plugin:
             cmd = self._guarded_update(t, seen, ref)

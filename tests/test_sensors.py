@@ -96,7 +96,7 @@ def test_noise_is_scaled_by_each_std_in_its_unit():
 @pytest.mark.parametrize(("latency_ms", "periods"), [(30.0, 3), (34.0, 3), (36.0, 4), (4.0, 0)])
 def test_latency_is_whole_control_periods_and_starts_from_the_first_measurement(latency_ms, periods):
     M = _settings(latency_ms=latency_ms)
-    assert M[SN.M_DELAY] == periods
+    assert M[SN.SIDE_DELAY] == periods
     SS = SN.sensor_state(M[None])[0]
     noise = np.zeros((1, SN.NOISE_SIZE))
     for k in range(12):

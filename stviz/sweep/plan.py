@@ -46,7 +46,7 @@ class _Variant:
     bands: NDArray[np.float64]
     wind: WindSpec
     matched: MatchedSpec
-    model: NDArray[np.float64]  #: the controller side (``stviz.sensors.M_*``)
+    model: NDArray[np.float64]  #: the controller side (``stviz.sensors.SIDE_*``)
     noisy: bool  #: its sensors have noise: every seed is its own flight, even on one wind
 
 
