@@ -265,11 +265,11 @@ def test_position_noise_of_5_cm_raises_the_late_rmse_at_least_1_5_times(paper_si
 
 @pytest.mark.slow
 def test_wrong_mass_preset_flies_high_by_what_the_altitude_pd_implies(paper_sim):
-    """controller_model.mass = 1.43 (wrong-mass): flies; sits g (1 - m / m_believed) / k_Pz high; x, y untouched."""
+    """controller_model.mass = 1.43 (wrong-mass): every controller flies g (1 - m / m_believed) / k_Pz high; x, y as before."""
     _same_as_paper_sim("wrong-mass", ["controller_model.mass=1.43"])
     p = load_preset("wrong-mass")
     predicted = p.vehicle.gravity * (1.0 - p.vehicle.mass / 1.43) / p.altitude.kp  # 0.566 m
-    names = ("pd", "super-twisting", "pid")
+    names = K.CONTROLLERS
     clean, wrong = _late(paper_sim, names), _late(p, names)
     for name in names:
         assert wrong[name]["diverged"] is None, name
@@ -294,7 +294,7 @@ def test_late_control_preset_30_ms_flies_and_lets_s_cycle(paper_sim):
         assert late["pd"]["rmse"][a] == pytest.approx(clean["pd"]["rmse"][a], rel=0.05), a
         assert late["pid"]["rmse"][a] <= 0.02, a
     at50 = _late(load_preset("paper-sim", ["sensors.latency_ms=50"]), ("super-twisting", "pid"))
-    assert at50["pid"]["diverged"] is not None and at50["pid"]["diverged"] < 0.5
+    assert at50["pid"]["diverged"] is not None and at50["pid"]["diverged"] <= 0.3
     assert at50["super-twisting"]["diverged"] is None
 
 
