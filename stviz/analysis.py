@@ -18,7 +18,7 @@ class HurwitzReport:
     """
 
     stable: bool
-    roots: tuple[complex, complex, complex]
+    roots: tuple[complex, ...]
     slowest: float
     reason: str
 
@@ -35,9 +35,11 @@ def _fmt_root(r: complex) -> str:
     return f"{r.real:.3g}{r.imag:+.3g}j"
 
 
-def hurwitz(k1: float, k2: float, k3: float) -> HurwitzReport:
-    """Routh-Hurwitz for the cubic: stable iff k1 > 0, k3 > 0 and k2 k3 > k1."""
-    roots = np.roots([1.0, k3, k2, k1])
+def hurwitz(k1: float, k2: float, k3: float, k0: float = 0.0) -> HurwitzReport:
+    """Routh-Hurwitz for the motion on s = 0: p^3 + k3 p^2 + k2 p + k1, stable iff k1 > 0, k3 > 0
+    and k2 k3 > k1; with an integral surface gain k0 > 0 the quartic p^4 + k3 p^3 + k2 p^2 + k1 p + k0,
+    stable iff every gain is > 0, k3 k2 > k1 and k3 k2 k1 > k1^2 + k3^2 k0."""
+    roots = np.roots([1.0, k3, k2, k1, k0] if k0 != 0.0 else [1.0, k3, k2, k1])
     r = tuple(complex(x) for x in sorted(roots, key=lambda z: (z.real, z.imag)))
     reasons = []
     if not k1 > 0:
@@ -46,6 +48,10 @@ def hurwitz(k1: float, k2: float, k3: float) -> HurwitzReport:
         reasons.append("k3 must be > 0")
     if not k2 * k3 > k1:
         reasons.append("k2*k3 must exceed k1")
+    if k0 != 0.0 and not k0 > 0:
+        reasons.append("k0 must be >= 0")
+    if k0 != 0.0 and not k3 * k2 * k1 > k1 * k1 + k3 * k3 * k0:
+        reasons.append("k3*k2*k1 must exceed k1^2 + k3^2*k0")
     return HurwitzReport(not reasons, r, float(max(x.real for x in r)), "; ".join(reasons))  # type: ignore[arg-type]
 
 

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from stviz.analysis import HurwitzReport, gain_condition, hurwitz
+from stviz.control import laws
 from stviz.presets import Preset
 
 NECESSARY, SUFFICIENT = "necessary", "sufficient"
@@ -118,6 +119,7 @@ def flown_l2(
     g2: float,
     period: float,
     start: float = FLOWN_FROM_S,
+    implicit: bool = False,
 ) -> float | None:
     """l2 estimated from a super-twisting flight: the rate of d = s' - nu (m/s^5).
 
@@ -127,12 +129,19 @@ def flown_l2(
     the estimate is the 99th percentile of |d(t + 0.1 s) - d(t)| / 0.1 s from
     t = ``start`` s on (default 2 s: after the reaching phase; a later start also
     leaves out the time the integral takes to absorb a bias). None if the trace
-    is too short.
+    is too short. ``implicit``: nu rebuilt with the implicit law
+    (``laws.super_twisting_implicit``, ``super_twisting.discretization = "implicit"``).
     """
     s = np.asarray(s, dtype=float)
-    sg = np.sign(s)
-    w = np.concatenate(([0.0], np.cumsum(-g2 * sg * period)[:-1]))
-    nu = -g1 * np.sqrt(np.abs(s)) * sg + w
+    if implicit:
+        nu = np.empty_like(s)
+        w = 0.0
+        for i, si in enumerate(s):
+            nu[i], w = laws.super_twisting_implicit(float(si), g1, g2, w, period)
+    else:
+        sg = np.sign(s)
+        w = np.concatenate(([0.0], np.cumsum(-g2 * sg * period)[:-1]))
+        nu = -g1 * np.sqrt(np.abs(s)) * sg + w
     d = np.diff(s) / period - nu[:-1]
     lag = max(1, int(round(FLOWN_WINDOW_S / period)))
     d = d[np.asarray(t[:-1]) >= start - 1e-9]
@@ -175,8 +184,9 @@ def axis_report(
     st = getattr(preset.super_twisting, axis)
     smc = getattr(preset.smc, axis)
     period = preset.sim.control_period
+    implicit = preset.super_twisting.discretization == "implicit"
     l2p = preset_l2(preset, axis)
-    l2f = flown_l2(flown[0], flown[1], st.g1, st.g2, period, start) if flown is not None else None
+    l2f = flown_l2(flown[0], flown[1], st.g1, st.g2, period, start, implicit) if flown is not None else None
     conds = _st_conditions(st.g1, st.g2, l2p, "preset")
     if l2f is not None:
         conds += _st_conditions(st.g1, st.g2, l2f, "flown")
@@ -201,7 +211,7 @@ def axis_report(
     )
     d0 = kappa(preset, axis) * abs(preset.matched.bias)
     absorb = d0 / st.g2 if d0 > 0 and st.g2 > 0 else None
-    return AxisReport(hurwitz(st.k1, st.k2, st.k3), l2p, l2f, absorb, tuple(conds))
+    return AxisReport(hurwitz(st.k1, st.k2, st.k3, st.k0), l2p, l2f, absorb, tuple(conds))
 
 
 def st_surface(preset: Preset) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]]]:

@@ -70,7 +70,7 @@ from stviz.control.laws import (
     pd_axis,
     pid_axis,
     sliding_variable,
-    super_twisting,
+    super_twisting_axis,
     torque_limit,
     yaw_torque,
 )
@@ -98,7 +98,7 @@ from stviz.model import (
     lane_state,
     mix_values,
 )
-from stviz.reference import CubicReference, cubic_sample
+from stviz.reference import CubicReference, ref_sample
 from stviz.sensors import (
     NOISE_SIZE,
     SIDE_IXX,
@@ -205,7 +205,9 @@ G_ALT_KP, G_ALT_KD, G_YAW_A1, G_YAW_A2 = range(21, 25)
 # cascade PID: outer per axis (kp, ki, kd), inner attitude loop (kp, ki, kd), max tilt in rad
 G_PIDX_KP, G_PIDX_KI, G_PIDX_KD, G_PIDY_KP, G_PIDY_KI, G_PIDY_KD = range(25, 31)
 G_PIDA_KP, G_PIDA_KI, G_PIDA_KD, G_PIDA_MAX_TILT = range(31, 35)
-GAINS_SIZE = 35
+# super-twisting's options: integral surface gain per axis; implicit, saturated as 1.0 / 0.0
+G_STX_K0, G_STY_K0, G_ST_IMPLICIT, G_ST_SATURATED = range(35, 39)
+GAINS_SIZE = 39
 
 
 def pack_gains(gains: Gains) -> NDArray[np.float64]:
@@ -227,12 +229,16 @@ def pack_gains(gains: Gains) -> NDArray[np.float64]:
     g[G_PIDY_KP], g[G_PIDY_KI], g[G_PIDY_KD] = pid.y.kp, pid.y.ki, pid.y.kd
     g[G_PIDA_KP], g[G_PIDA_KI], g[G_PIDA_KD] = pid.attitude.kp, pid.attitude.ki, pid.attitude.kd
     g[G_PIDA_MAX_TILT] = math.radians(pid.attitude.max_tilt_deg)  # as stviz.control.pid does
+    g[G_STX_K0], g[G_STY_K0] = st.x.k0, st.y.k0
+    g[G_ST_IMPLICIT] = 1.0 if st.discretization == "implicit" else 0.0
+    g[G_ST_SATURATED] = 1.0 if st.saturated else 0.0
     return g
 
 
 # --- packed reference -----------------------------------------------------------
 R_A2X, R_A2Y, R_A3X, R_A3Y, R_TEND, R_ALT, R_YAW, R_X0, R_Y0 = range(9)
-REF_SIZE = 9
+R_A4X, R_A4Y, R_A5X, R_A5Y = range(9, 13)  #: the quintic's coefficients (0 for the cubic)
+REF_SIZE = 13
 
 
 def pack_reference(ref: CubicReference) -> NDArray[np.float64]:
@@ -244,6 +250,8 @@ def pack_reference(ref: CubicReference) -> NDArray[np.float64]:
     r[R_ALT] = ref.altitude
     r[R_YAW] = ref.yaw
     r[R_X0], r[R_Y0] = ref.start
+    r[R_A4X], r[R_A4Y] = ref.a4
+    r[R_A5X], r[R_A5Y] = ref.a5
     return r
 
 
@@ -353,12 +361,14 @@ def _control_lane(
     iyy, ixx = _b(B, KB_SIDE + SIDE_IYY, ln), _b(B, KB_SIDE + SIDE_IXX, ln)
     # reference (stviz.reference.CubicReference.sample)
     t_end = _b(B, KB_R + R_TEND, ln)
-    rx, rdx, rddx, rdddx = cubic_sample(
-        t, _b(B, KB_R + R_X0, ln), _b(B, KB_R + R_A2X, ln), _b(B, KB_R + R_A3X, ln), t_end
-    )
-    ry, rdy, rddy, rdddy = cubic_sample(
-        t, _b(B, KB_R + R_Y0, ln), _b(B, KB_R + R_A2Y, ln), _b(B, KB_R + R_A3Y, ln), t_end
-    )
+    rx, rdx, rddx, rdddx = ref_sample(
+        t, _b(B, KB_R + R_X0, ln), _b(B, KB_R + R_A2X, ln), _b(B, KB_R + R_A3X, ln),
+        _b(B, KB_R + R_A4X, ln), _b(B, KB_R + R_A5X, ln), t_end,
+    )  # fmt: skip
+    ry, rdy, rddy, rdddy = ref_sample(
+        t, _b(B, KB_R + R_Y0, ln), _b(B, KB_R + R_A2Y, ln), _b(B, KB_R + R_A3Y, ln),
+        _b(B, KB_R + R_A4Y, ln), _b(B, KB_R + R_A5Y, ln), t_end,
+    )  # fmt: skip
     rz = _b(B, KB_R + R_ALT, ln)
 
     # observation in the heading frame (stviz.control.base.observe), of what the controller sees
@@ -438,12 +448,22 @@ def _control_lane(
         kappa_y = SIGMA_Y * g / ixx
         if ctrl_id == CTRL_ST:
             cs0, cs1 = (KB_CS + 0) * LANES + ln, (KB_CS + 1) * LANES + ln
-            nu_x, B[cs0] = super_twisting(
-                s_x, _b(B, KB_G + G_STX_G1, ln), _b(B, KB_G + G_STX_G2, ln), B[cs0], period
+            cs2, cs3 = (KB_CS + 2) * LANES + ln, (KB_CS + 3) * LANES + ln
+            implicit = _b(B, KB_G + G_ST_IMPLICIT, ln) != 0.0
+            saturated = _b(B, KB_G + G_ST_SATURATED, ln) != 0.0
+            tau_max = (
+                torque_limit(thrust, _b(B, B_P + P_ARM, ln), _b(B, B_P + P_FMAX, ln)) if saturated else 0.0
             )
-            nu_y, B[cs1] = super_twisting(
-                s_y, _b(B, KB_G + G_STY_G1, ln), _b(B, KB_G + G_STY_G2, ln), B[cs1], period
-            )
+            tau_xaxis, s_x, B[cs0], B[cs2] = super_twisting_axis(
+                ex1, ex2, ex3, ex4, _b(B, KB_G + G_STX_K0, ln), kx1, kx2, kx3,
+                _b(B, KB_G + G_STX_G1, ln), _b(B, KB_G + G_STX_G2, ln), kappa_x,
+                B[cs0], B[cs2], period, implicit, saturated, tau_max,
+            )  # fmt: skip
+            tau_yaxis, s_y, B[cs1], B[cs3] = super_twisting_axis(
+                ey1, ey2, ey3, ey4, _b(B, KB_G + G_STY_K0, ln), ky1, ky2, ky3,
+                _b(B, KB_G + G_STY_G1, ln), _b(B, KB_G + G_STY_G2, ln), kappa_y,
+                B[cs1], B[cs3], period, implicit, saturated, tau_max,
+            )  # fmt: skip
         else:
             smooth = ctrl_id == CTRL_SMC_TANH
             nu_x = first_order_smc(
@@ -452,8 +472,8 @@ def _control_lane(
             nu_y = first_order_smc(
                 s_y, _b(B, KB_G + G_SMCY_GAIN, ln), _b(B, KB_G + G_SMCY_EPS, ln) if smooth else 0.0
             )
-        tau_xaxis = (-equivalent_term(ex2, ex3, ex4, kx1, kx2, kx3) + nu_x) / kappa_x
-        tau_yaxis = (-equivalent_term(ey2, ey3, ey4, ky1, ky2, ky3) + nu_y) / kappa_y
+            tau_xaxis = (-equivalent_term(ex2, ex3, ex4, kx1, kx2, kx3) + nu_x) / kappa_x
+            tau_yaxis = (-equivalent_term(ey2, ey3, ey4, ky1, ky2, ky3) + nu_y) / kappa_y
 
     f1, f2, f3, f4 = mix_values(
         thrust,

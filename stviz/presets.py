@@ -38,7 +38,7 @@ from stviz.disturbance import DisturbanceSeries, MatchedSpec, WindSpec
 from stviz.errors import UserError
 from stviz.fields import Bounds, meta, param
 from stviz.model import VehicleParams, initial_state
-from stviz.reference import CubicReference
+from stviz.reference import SHAPES, CubicReference
 from stviz.sensors import ControllerModel, SensorSettings, controller_side, pack_model, sensor_noise
 
 #: a preset larger than this is refused before parsing
@@ -88,6 +88,10 @@ class ReferenceSettings:
     altitude: float = param(2.0, "m", "desired altitude z_d", ge=-1e4, le=1e4)
     yaw_deg: float = param(0.0, "deg", "desired yaw psi_d", ge=-180.0, le=180.0)
     start: tuple[float, float] = param((0.0, 0.0), "m", "path start (x, y)", ge=-1e4, le=1e4)
+    shape: str = param(
+        "cubic", "", "cubic (the paper's; its acceleration steps at t_f) or quintic (arrives smoothly)",
+        choices=SHAPES,
+    )  # fmt: skip
 
     def ignored_fields(self) -> set[str]:
         """Fields that literal coefficients override (not written back to TOML)."""
@@ -206,6 +210,8 @@ class Preset:
         yaw = math.radians(r.yaw_deg)
         if r.a2 is not None and r.a3 is not None:
             return CubicReference.from_coefficients(r.a2, r.a3, r.altitude, yaw, r.start)
+        if r.shape == "quintic":
+            return CubicReference.quintic(r.lengths, r.final_time, r.altitude, yaw, r.start)
         return CubicReference.from_lengths(r.lengths, r.final_time, r.altitude, yaw, r.start)
 
     def build_disturbances(self) -> DisturbanceSeries:
@@ -406,10 +412,11 @@ def _cross_checks(p: Preset, table: dict[str, Any], check_hurwitz: bool = True) 
     """Checks that involve more than one field."""
     for axis in ("x", "y") if check_hurwitz else ():
         st = getattr(p.super_twisting, axis)
-        rep = hurwitz(st.k1, st.k2, st.k3)
+        rep = hurwitz(st.k1, st.k2, st.k3, st.k0)
         if not rep.stable:
+            k0 = f", k0={st.k0:g}" if st.k0 else ""
             raise PresetError(
-                f"super_twisting.{axis}: k1={st.k1:g}, k2={st.k2:g}, k3={st.k3:g} is not Hurwitz "
+                f"super_twisting.{axis}: k1={st.k1:g}, k2={st.k2:g}, k3={st.k3:g}{k0} is not Hurwitz "
                 f"({rep.reason}); the motion on s = 0 would diverge"
             )
     ratio = p.sim.control_period / p.sim.dt
@@ -421,6 +428,8 @@ def _cross_checks(p: Preset, table: dict[str, Any], check_hurwitz: bool = True) 
     if (p.reference.a2 is None) != (p.reference.a3 is None):
         raise PresetError("reference.a2: give both a2 and a3, or neither")
     if p.reference.a2 is not None:
+        if p.reference.shape != "cubic":
+            raise PresetError("reference.shape: literal a2 and a3 are a cubic; give lengths for a quintic")
         clash = [k for k in ("lengths", "final_time") if k in ref]
         if clash:
             raise PresetError(f"reference.{clash[0]}: give lengths and final_time, or a2 and a3, not both")

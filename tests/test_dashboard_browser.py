@@ -95,7 +95,7 @@ def test_controls_hold_still_while_the_status_line_updates(page, dash):
     wait_for(lambda: dash.loop.speed == 20.0, 60, "20x to reach the loop")
     boxes = []
     end = time.monotonic() + 4.0
-    while time.monotonic() < end:
+    while time.monotonic() < end or len(boxes) <= 20:  # a count, not a rate: a loaded machine samples slower
         box = reset.bounding_box()
         assert box is not None
         boxes.append((round(box["x"], 1), round(box["y"], 1)))

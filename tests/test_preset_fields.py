@@ -71,6 +71,10 @@ def test_wrong_type_is_refused_naming_the_key(key, hint, m):
 @pytest.mark.parametrize(("key", "hint", "m"), FIELDS, ids=[k for k, _, _ in FIELDS])
 def test_nan_and_out_of_range_are_refused(key, hint, m):
     kind = base_kind(hint)
+    if kind is bool:  # a switch has no range: a number, even 1 or NaN, is refused
+        assert "expected true or false" in expect_error(key, 1)
+        assert "expected true or false" in expect_error(key, math.nan)
+        return
     if kind is str:
         if m["choices"]:
             assert "not one of" in expect_error(key, "no-such-choice")

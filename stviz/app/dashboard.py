@@ -83,6 +83,14 @@ def _st_sliders(axis: str) -> list[SliderSpec]:
             f"{p}.g1", "g1 (m½/s^2.5)", 0.0, 60.0, 0.01, "super-twisting gain on |s|^½ sign(s) (eq 34)"
         ),
         SliderSpec(f"{p}.g2", "g2 (m/s⁵)", 0.0, 150.0, 0.01, "super-twisting gain on ∫sign(s) (eq 34)"),
+        SliderSpec(
+            f"{p}.k0",
+            "k0 (1/s⁴)",
+            0.0,
+            5.0,
+            0.01,
+            "integral surface: gain on ∫e1, removes a steady force's offset",
+        ),
     ]
 
 
@@ -420,6 +428,20 @@ class Dashboard:
                     gui.add_markdown(f"_{REGISTRY[tab_name].label}: {REGISTRY[tab_name].summary}._")
                     for spec in specs:
                         self._add_slider(spec, p)
+            self.st_disc = gui.add_dropdown(
+                "ST discretisation", ["explicit", "implicit"], initial_value=p.super_twisting.discretization,
+                hint="eq 34 sampled explicitly (the paper) or implicitly (no discretisation chattering)",
+            )  # fmt: skip
+            self.st_disc.on_update(
+                self._post(lambda e: SetField("super_twisting.discretization", e.target.value))
+            )
+            self.st_sat = gui.add_checkbox(
+                "ST saturated", p.super_twisting.saturated,
+                hint="torque held within the rotors' authority, integral frozen while it saturates",
+            )  # fmt: skip
+            self.st_sat.on_update(
+                self._post(lambda e: SetField("super_twisting.saturated", bool(e.target.value)))
+            )
 
         with gui.add_folder("Disturbance"):
             self.wind_dd = gui.add_dropdown("Wind model", list(WIND_MODELS), initial_value=p.wind.model,
@@ -546,6 +568,8 @@ class Dashboard:
                 if st.L is not None:
                     getattr(self, f"L_{axis}").value = min(float(st.L), 150.0)
             self.wind_dd.value = preset.wind.model
+            self.st_disc.value = preset.super_twisting.discretization
+            self.st_sat.value = preset.super_twisting.saturated
             self.seed_num.value = preset.sim.seed
             self.controller_dd.value = preset.controller
             if preset.name in self.preset_dd.options:

@@ -173,6 +173,11 @@ class Controller(ABC):
         yg = self.gains.yaw
         return laws.yaw_torque(yg.a1, yg.a2, obs.euler[2], obs.rates[2], ref.yaw)
 
+    def surface(self, axis: int, plain: float) -> float:
+        """The sliding variable this controller reports for ``axis`` in the trace: the plain surface
+        of eq 30 (``plain``) unless the law slides on another one (super-twisting's integral surface)."""
+        return plain
+
     def surface_gains(self, axis: int) -> tuple[float, float, float]:
         st = self.gains.super_twisting.x if axis == 0 else self.gains.super_twisting.y
         return st.k1, st.k2, st.k3
@@ -197,5 +202,7 @@ class Controller(ABC):
         s = np.empty(2)
         for axis in range(2):
             e = obs.errors[axis]
-            s[axis] = laws.sliding_variable(e[0], e[1], e[2], e[3], *self.surface_gains(axis))
+            s[axis] = self.surface(
+                axis, laws.sliding_variable(e[0], e[1], e[2], e[3], *self.surface_gains(axis))
+            )
         return Command(thrust, np.array([tau_yaxis, tau_xaxis, tau_z]), s)

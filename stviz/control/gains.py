@@ -28,6 +28,10 @@ class SuperTwistingAxis:
     g1: float = param(15.37, "m^0.5/s^2.5", "super-twisting gain on |s|^(1/2) sign(s)", ge=0.0, le=1e5)
     g2: float = param(12.75, "m/s^5", "super-twisting gain on the integral of sign(s)", ge=0.0, le=1e6)
     L: float | None = param(None, "m/s^5", "disturbance bound: derive g1, g2 from it", ge=0.0, le=1e6)
+    k0: float = param(
+        0.0, "1/s^4", "integral surface gain on the integral of the position error (0: the paper's surface)",
+        ge=0.0, le=1e4,
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         # with L given, g1 and g2 always follow it: one source of truth
@@ -121,11 +125,18 @@ class YawGains:
 
 @dataclass(frozen=True)
 class SuperTwisting:
-    """Super-twisting gains for x (Table 1) and y (Table 2)."""
+    """Super-twisting gains for x (Table 1) and y (Table 2), and the law's options (both axes)."""
 
     x: SuperTwistingAxis = field(default_factory=SuperTwistingAxis)
     y: SuperTwistingAxis = field(
         default_factory=lambda: SuperTwistingAxis(k1=0.7, k2=1.5, k3=1.6, g1=15.37, g2=12.45)
+    )
+    discretization: str = param(
+        "explicit", "", "eq 34 sampled explicitly (the paper) or implicitly (no discretisation chattering)",
+        choices=("explicit", "implicit"),
+    )  # fmt: skip
+    saturated: bool = param(
+        False, "", "hold the torque within the rotors' authority, the integral frozen while it saturates"
     )
 
 

@@ -82,6 +82,90 @@ def super_twisting(s: float, g1: float, g2: float, integral: float, period: floa
 
 
 @njit
+def super_twisting_implicit(
+    s: float, g1: float, g2: float, integral: float, period: float
+) -> tuple[float, float]:
+    """Eq 34 discretised implicitly: (nu, w after one period), after Brogliato, Polyakov & Efimov
+    (IEEE TAC 2020), with the perturbation the integral has estimated kept in the prediction.
+
+    The explicit law evaluates |s|^(1/2) sign(s) and sign(s) at the sample. The implicit one
+    evaluates them at the predicted next sample s+ = s + h (nu + d), solving
+    nu = -g1 |s+|^(1/2) sign(s+) + w+, w+ = w - h g2 sign(s+), sign(0) the set [-1, 1], with the
+    perturbation d estimated by the integral itself (d = -w, what w converges to). Then
+    s+ = s - h g1 |s+|^(1/2) sign(s+) - h^2 g2 sign(s+): when |s| <= h^2 g2 the solution is
+    s+ = 0 (the set-valued sign takes s / (h^2 g2)); otherwise sign(s+) = sign(s) and |s+|^(1/2)
+    is the positive root of r + h g1 r^(1/2) = |s| - h^2 g2. No gain makes the predicted s+
+    overshoot zero: that removes the discretisation chattering of the explicit law.
+
+    Under a constant d, s then stays within the band |s| <= h^2 g2. The purely nominal
+    prediction s+ = s + h nu (d = 0) settles at s = h d instead, under a
+    matched perturbation d: on paper-sim (d about 31 m/s^4) an offset of 0.3 m/s^3, 0.36 m RMSE.
+    """
+    h = period
+    band = h * h * g2
+    if abs(s) <= band:
+        # s+ = 0: w moves by -h g2 sign, the sign valued s / (h^2 g2), i.e. by -s / h
+        w = integral - s / h if band > 0.0 else integral
+        return w, w
+    sig = sgn(s)
+    root = 0.5 * (-h * g1 + math.sqrt(h * h * g1 * g1 + 4.0 * (abs(s) - band)))
+    w = integral - h * g2 * sig
+    return -g1 * root * sig + w, w
+
+
+@njit
+def super_twisting_axis(
+    e1: float,
+    e2: float,
+    e3: float,
+    e4: float,
+    k0: float,
+    k1: float,
+    k2: float,
+    k3: float,
+    g1: float,
+    g2: float,
+    kappa: float,
+    w: float,
+    z: float,
+    period: float,
+    implicit: bool,
+    saturated: bool,
+    tau_max: float,
+) -> tuple[float, float, float, float]:
+    """Super-twisting on one horizontal axis, with its options. Returns (tau N m, s, w', z').
+
+    s = k0 z + k1 e1 + k2 e2 + k3 e3 + e4, with z the integral of e1 (the
+    integral surface: k0 > 0 drives a constant unmatched force's offset
+    k3 d / k1 to zero; k0 = 0 is the paper's surface, eq 30). tau = (-(k0 e1 +
+    k1 e2 + k2 e3 + k3 e4) + nu) / kappa, nu from :func:`super_twisting` or, with
+    ``implicit``, :func:`super_twisting_implicit`. With ``saturated`` the torque
+    is held within the rotors' authority ``tau_max`` (:func:`torque_limit`) and
+    the integral w does not move while the torque is at that limit and moving it
+    would push further (conditional integration, the anti-windup of a saturated
+    super-twisting in the spirit of Golkani et al. 2018).
+    """
+    s = sliding_variable(e1, e2, e3, e4, k1, k2, k3)
+    eq = equivalent_term(e2, e3, e4, k1, k2, k3)
+    if k0 != 0.0:
+        s = s + k0 * z
+        eq = eq + k0 * e1
+        z = z + e1 * period
+    if implicit:
+        nu, w_next = super_twisting_implicit(s, g1, g2, w, period)
+    else:
+        nu, w_next = super_twisting(s, g1, g2, w, period)
+    tau = (-eq + nu) / kappa
+    if saturated:
+        held = min(tau_max, max(-tau_max, tau))
+        if held != tau:
+            if (w_next - w) / kappa * tau > 0.0:  # moving w would push the torque further out
+                w_next = w
+            tau = held
+    return tau, s, w_next, z
+
+
+@njit
 def first_order_smc(s: float, gain: float, eps: float) -> float:
     """First-order sliding-mode term: -K sign(s) (eps <= 0) or -K tanh(s/eps)."""
     if eps <= 0.0:

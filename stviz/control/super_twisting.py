@@ -25,16 +25,27 @@ class SuperTwisting(Controller):
     def reset(self) -> None:
         #: w = -g2 * integral of sign(s) per axis, the controller's state
         self.integral = [0.0, 0.0]
+        #: z = integral of the position error e1 per axis (the integral surface, with k0 > 0)
+        self.position_integral = [0.0, 0.0]
+        self._s = [0.0, 0.0]
 
     def state_vector(self) -> list[float]:
-        return [*self.integral, 0.0, 0.0]
+        return [*self.integral, *self.position_integral]
 
     def horizontal(self, obs: Observation, thrust: float) -> tuple[float, float]:
+        st = self.gains.super_twisting
+        p = self.params
+        tau_max = laws.torque_limit(thrust, p.arm_length, p.max_rotor_thrust) if st.saturated else 0.0
         out = [0.0, 0.0]
-        for axis, st in enumerate((self.gains.super_twisting.x, self.gains.super_twisting.y)):
+        for axis, ax in enumerate((st.x, st.y)):
             e1, e2, e3, e4 = obs.errors[axis]
-            s = laws.sliding_variable(e1, e2, e3, e4, st.k1, st.k2, st.k3)
-            nu, self.integral[axis] = laws.super_twisting(s, st.g1, st.g2, self.integral[axis], self.period)
-            eq = laws.equivalent_term(e2, e3, e4, st.k1, st.k2, st.k3)
-            out[axis] = (-eq + nu) / self.kappa(axis)
+            out[axis], self._s[axis], self.integral[axis], self.position_integral[axis] = laws.super_twisting_axis(
+                e1, e2, e3, e4, ax.k0, ax.k1, ax.k2, ax.k3, ax.g1, ax.g2, self.kappa(axis),
+                self.integral[axis], self.position_integral[axis], self.period,
+                st.discretization == "implicit", st.saturated, tau_max,
+            )  # fmt: skip
         return out[0], out[1]
+
+    def surface(self, axis: int, plain: float) -> float:
+        """s as this law used it (with k0 > 0 the integral surface; else equal to ``plain``)."""
+        return self._s[axis]

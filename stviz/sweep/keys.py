@@ -40,6 +40,7 @@ def _gain_slots() -> dict[str, tuple[tuple[int, Callable[[float], float]], ...]]
     ):
         for name, slot in zip(("k1", "k2", "k3", "g1", "g2"), idx, strict=True):
             slots[f"super_twisting.{axis}.{name}"] = ((slot, same),)
+        slots[f"super_twisting.{axis}.k0"] = ((K.G_STX_K0 if axis == "x" else K.G_STY_K0, same),)
         slots[f"super_twisting.{axis}.L"] = (
             (idx[3], lambda v: levant_gains(float(v))[0]),
             (idx[4], lambda v: levant_gains(float(v))[1]),

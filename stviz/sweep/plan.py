@@ -221,11 +221,14 @@ class _Plan:
                     self.gains[:, slot] = column[self.idx[d]]
         g = self.gains
         self.hurwitz = np.ones(self.n_cells, dtype=bool)
-        for k1, k2, k3 in (
-            (K.G_STX_K1, K.G_STX_K2, K.G_STX_K3),
-            (K.G_STY_K1, K.G_STY_K2, K.G_STY_K3),
+        for k0, k1, k2, k3 in (
+            (K.G_STX_K0, K.G_STX_K1, K.G_STX_K2, K.G_STX_K3),
+            (K.G_STY_K0, K.G_STY_K1, K.G_STY_K2, K.G_STY_K3),
         ):
-            self.hurwitz &= (g[:, k1] > 0) & (g[:, k3] > 0) & (g[:, k2] * g[:, k3] > g[:, k1])
+            a, b, c, d = g[:, k3], g[:, k2], g[:, k1], g[:, k0]  # stviz.analysis.hurwitz, vectorised
+            self.hurwitz &= (
+                (c > 0) & (a > 0) & (b * a > c) & ((d == 0) | ((d > 0) & (a * b * c > c * c + a * a * d)))
+            )
 
         # variants: one per combination of the non-gain dimensions
         other = [d for d, dim in enumerate(dims) if not dim.gain]
