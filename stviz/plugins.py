@@ -79,7 +79,7 @@ def load_file(path: str | Path) -> tuple[str, ...]:
     for name in _FILES.pop(resolved, ()):
         REGISTRY.pop(name, None)
         _ORIGIN.pop(name, None)
-    names = tuple(register(cls, source) for cls in classes)
+    names = tuple(register(cls, f"--controller-file {source}") for cls in classes)
     _FILES[resolved] = names
     return names
 
@@ -151,8 +151,6 @@ def register(cls: type[Controller], source: str = "register()") -> str:
     where = f"{source}: controller {name!r}"
     if name in BUILTINS or name == "all":
         raise PluginError(f"{where}: is a built-in name; choose another")
-    if name in REGISTRY and _ORIGIN.get(name) != source and REGISTRY[name] is not cls:
-        raise PluginError(f"{where}: already registered by {_ORIGIN.get(name, 'another file')}")
     for attr in ("label", "summary"):
         if not isinstance(getattr(cls, attr, None), str):
             raise PluginError(f"{where}: needs a {attr} (a string)")
@@ -160,6 +158,8 @@ def register(cls: type[Controller], source: str = "register()") -> str:
     if n_args not in (2, 3):
         raise PluginError(f"{where}: horizontal must take (self, obs) or (self, obs, thrust)")
     _check_tunables(cls.tunables, where)
+    if name in REGISTRY and _ORIGIN.get(name) != source and REGISTRY[name] is not cls:
+        raise PluginError(f"{where}: already registered by {_ORIGIN.get(name, 'another file')}")
     REGISTRY[name] = cls
     _ORIGIN[name] = source
     return name
@@ -186,6 +186,14 @@ def _check_tunables(tunables: Any, where: str) -> None:
             raise PluginError(f"{label}: default {default:g} is outside [{lo:g}, {hi:g}]")
         if not isinstance(unit, str):
             raise PluginError(f"{label}: the unit must be a string, got {unit!r}")
+
+
+def unload_all() -> None:
+    """Forget every plug-in controller (a notebook starting over, a test cleaning up)."""
+    for name in list(_ORIGIN):
+        REGISTRY.pop(name, None)
+    _ORIGIN.clear()
+    _FILES.clear()
 
 
 def origin(name: str) -> str | None:

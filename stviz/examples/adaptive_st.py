@@ -24,7 +24,7 @@ class AdaptiveSuperTwisting(Controller):
     name = "adaptive-st"
     label = "Adaptive-gain super-twisting (plug-in example)"
     summary = "super-twisting whose gains adapt to keep |s| within mu (Shtessel-Taleb-Plestan 2012)"
-    tunables = {
+    tunables = {  # noqa: RUF012 - written as a user would, without ClassVar
         "alpha0": (0.1, 50.0, 2.0, "m^0.5/s^2.5"),
         "rate": (0.1, 200.0, 20.0, "m^0.5/s^3.5"),
         "mu": (0.001, 1.0, 0.05, "m/s^3"),
@@ -36,6 +36,7 @@ class AdaptiveSuperTwisting(Controller):
     def reset(self):
         self.alpha = [self.gain["alpha0"]] * 2
         self.v = [0.0, 0.0]
+        self.alpha_peak = list(self.alpha)  # the largest alpha so far, per axis (a diagnostic)
 
     def horizontal(self, obs):
         g, T = self.gain, self.period
@@ -54,6 +55,7 @@ class AdaptiveSuperTwisting(Controller):
             else:
                 alpha += g["rate"] * T
             self.alpha[axis] = alpha
+            self.alpha_peak[axis] = max(self.alpha_peak[axis], alpha)
             equivalent = k1 * e2 + k2 * e3 + k3 * e4
             out.append((-equivalent + nu) / self.kappa(axis))
         return out[0], out[1]

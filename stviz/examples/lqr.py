@@ -4,10 +4,9 @@ Each axis of the quadrotor, seen through the paper's errors e1..e4 (position,
 velocity, acceleration, jerk; ``Observation.errors``), is a chain of four
 integrators driven by the torque: e4' = kappa tau (+ disturbance). Adding the
 integral of e1 as a fifth state, the law u = -K z, z = (int e1, e1, e2, e3, e4),
-minimises the integral of q_int (int e1)^2 + q_pos e1^2 + q_vel e2^2 + q_acc e3^2
-+ r u^2
-(K from the continuous algebraic Riccati equation, recomputed when a gain
-changes), and tau = u / kappa. The integral removes a constant matched torque,
+minimises the integral of q_int (int e1)^2 + q_pos e1^2 + q_vel e2^2 +
+q_acc e3^2 + r u^2 (K from the continuous algebraic Riccati equation,
+recomputed when a gain changes), and tau = u / kappa. The integral removes a constant matched torque,
 as the PID's does.
 """
 
@@ -23,7 +22,7 @@ class LQI(Controller):
     name = "lqr"
     label = "LQR with integral action (plug-in example)"
     summary = "LQI on each axis's 4-integrator chain e1..e4, gains from the Riccati equation"
-    tunables = {
+    tunables = {  # noqa: RUF012 - written as a user would, without ClassVar
         "q_int": (0.001, 100.0, 1.0, "1/(m^2 s^2)"),
         "q_pos": (0.01, 1000.0, 10.0, "1/m^2"),
         "q_vel": (0.01, 1000.0, 10.0, "s^2/m^2"),
