@@ -54,7 +54,7 @@ class SimSettings:
     dt: float = param(0.001, "s", "RK4 physics step", gt=0.0, le=0.1)
     control_period: float = param(0.01, "s", "control sample-and-hold period T", gt=0.0, le=1.0)
     duration: float = param(40.0, "s", "simulated time", gt=0.0, le=86400.0)
-    seed: int = param(1, "", "seed of the wind realisation", ge=0, le=2**63 - 1)
+    seed: int = param(1, "", "seed of the wind and sensor-noise realisations", ge=0, le=2**63 - 1)
 
 
 @dataclass(frozen=True)

@@ -450,7 +450,7 @@ class Dashboard:
             for spec in DISTURBANCE_SLIDERS:
                 self._add_slider(spec, p)
             self.seed_num = gui.add_number("Seed", p.sim.seed, min=0, max=2**31 - 1, step=1,
-                                           hint="seed of the wind realisation (same for every controller)")  # fmt: skip
+                                           hint="seed of the wind and sensor-noise realisations (same for every controller)")  # fmt: skip
             self.seed_num.on_update(self._post(lambda e: SetField("sim.seed", int(e.target.value))))
 
         with gui.add_folder("Sensors (new run)", expand_by_default=False):
