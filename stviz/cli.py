@@ -98,6 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1, this machine only)"
     )
     serve.add_argument("--port", type=_port, default=8080, help="port (default: 8080)")
+    serve.add_argument("--lesson", default=None, metavar="NAME|FILE.toml",
+                       help="step through a lesson (stviz lessons lists them); its first step's preset")  # fmt: skip
     serve.add_argument("--classroom", action="store_true",
                        help="only the teacher's URL (printed with a secret token) steers; the class URL watches")  # fmt: skip
     serve.add_argument("--mavlink", nargs="?", const="udpin:127.0.0.1:14550", default=None, metavar="URL",
@@ -113,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--mavlink-out", default=None, metavar="URL",
                        help="publish the simulation as a MAVLink 2 vehicle, e.g. udpout:127.0.0.1:14550")  # fmt: skip
 
+    sub.add_parser("lessons", help="list the built-in lessons (stviz serve --lesson NAME opens one)")
     rp = sub.add_parser("replay", help="play a flight log (.tlog, .bin, .ulg) in the dashboard")
     rp.add_argument("log", metavar="LOG", help="a MAVLink .tlog, ArduPilot .bin or PX4 .ulg file")
     rp.add_argument("--summary", action="store_true",
@@ -172,6 +175,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
             if not path.parent.is_dir():
                 raise UsageError(f"{flag}: folder {path.parent} does not exist")
     load_preset(args.preset)  # a bad preset is one line here, before the kernel compiles
+    if args.lesson is not None:
+        from stviz.lessons import load_lesson
+
+        load_lesson(args.lesson)  # likewise a bad lesson
     try:
         from stviz.app.dashboard import serve
     except ImportError as err:
@@ -199,7 +206,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     _announce_compile()
     return serve(
         args.preset, args.host, args.port, args.controller, mavlink=link, publisher=publisher,
-        classroom=args.classroom,
+        classroom=args.classroom, lesson_name=args.lesson,
     )  # fmt: skip
 
 
@@ -431,6 +438,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return bench.main(args)
 
 
+def cmd_lessons(args: argparse.Namespace) -> int:
+    from stviz.lessons import describe_lessons
+
+    for name, text, n in describe_lessons():
+        print(f"{name:24s} {n} steps  {text}")
+    return 0
+
+
 COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve, "replay": cmd_replay}
 def cmd_accuracy(args: argparse.Namespace) -> int:
     names = _controller_list(args.controller, "super-twisting")
@@ -440,6 +455,7 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
 
 
 COMMANDS |= {"sweep": cmd_sweep, "bench": cmd_bench, "tune": tune_cli.main, "accuracy": cmd_accuracy}
+COMMANDS["lessons"] = cmd_lessons
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -48,7 +48,7 @@ def test_intents_apply_in_order_at_the_next_step(paper_sim):
         loop.post(i)
     assert loop.preset.super_twisting.x.k1 == 0.9  # nothing happens until the loop runs
     loop.advance(0.0)
-    assert loop.applied == posted
+    assert list(loop.applied) == posted
     assert loop.preset.super_twisting.x.k1 == 1.4  # the last of two writes wins
     assert loop.flights[0].sim.gains.super_twisting.x.k1 == 1.4
     assert loop.flights[0].sim.controller_name == "super-twisting"

@@ -10,12 +10,11 @@ from __future__ import annotations
 import msgspec
 import pytest
 import viser
-from playwright.sync_api import sync_playwright
 from websockets.sync.client import connect
 
 from stviz.app.dashboard import Dashboard
 from stviz.presets import load_preset, with_fields
-from tests.browser import free_port, launch, wait_for
+from tests.browser import free_port, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -27,14 +26,6 @@ def dash():
     d.start()
     yield d
     d.stop()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with sync_playwright() as p:
-        b = launch(p)
-        yield b
-        b.close()
 
 
 def open_view(browser, url: str):

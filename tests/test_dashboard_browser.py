@@ -153,6 +153,26 @@ def test_compare_mode_flies_the_paper_pd_the_pid_and_super_twisting(page, dash):
     wait_for(lambda: len(dash.loop.flights) == 1, 120, "back to one flight")
 
 
+def test_no_stale_run_finished_notice_after_compare_mode_is_ticked(page, dash):
+    """The issue's case: a run finishes, Compare mode starts a new comparison; nothing says finished."""
+    select(page, "Speed", "20x")
+    wait_for(lambda: all(f.sim.status == "finished" for f in dash.loop.flights), 120, "the run to finish")
+    page.get_by_text("run finished at t =").first.wait_for(timeout=60_000)
+    select(page, "Speed", "1x")
+    page.get_by_label("Compare mode", exact=True).check()
+    wait_for(
+        lambda: len(dash.loop.flights) > 1 and dash.loop.playing and flight(dash).t > 2.0,
+        120,
+        "the comparison",
+    )
+    wait_for(
+        lambda: page.get_by_text("run finished").count() == 0, 30, "the stale notice to go from the page"
+    )
+    assert "finished" not in dash.notice_md.content
+    page.get_by_label("Compare mode", exact=True).uncheck()
+    wait_for(lambda: len(dash.loop.flights) == 1, 120, "back to one flight")
+
+
 def test_divergence_pauses_with_a_visible_notice_and_reset_recovers(page, dash):
     page.get_by_role("button", name="Reset", exact=True).click()
     set_slider(page, "k1 (1/s³)", 5.0)  # k2 k3 = 2.25 < 5: not Hurwitz

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from stviz.app import scene as sc
 from stviz.app.classroom import Classroom, class_urls
+from stviz.app.lesson_panel import LessonPanel, add_shortcuts
 from stviz.app.loop import (
     PLOT_COLUMNS,
     SPEEDS,
@@ -39,6 +40,7 @@ from stviz.app.loop import (
     Snapshot,
     Step,
     analyse,
+    live_duration_problem,
 )
 from stviz.conditions import AxisReport
 from stviz.control import REGISTRY, is_plugin
@@ -244,9 +246,11 @@ class Dashboard:
         mavlink: Any = None,
         publisher: Any = None,
         classroom: bool = False,
+        lesson: Any = None,
     ) -> None:
         """``mavlink``: a ``MavlinkLink`` to mirror (opened here); ``publisher``: a ``SimPublisher``;
-        ``classroom``: only the teacher's token steers (``stviz.app.classroom``)."""
+        ``classroom``: only the teacher's token steers (``stviz.app.classroom``); ``lesson``: a
+        ``stviz.lessons.Lesson`` to step through."""
         check_port_free(host, port)
         self.loop = SimLoop(preset)
         self._conditions_cache: tuple[Preset, float, list[str]] | None = None
@@ -262,12 +266,20 @@ class Dashboard:
         self._version = -1
         self._epoch = -1
         self._last_notice = ""
+        self._notice_seq = 0
+        self._toasts: list[Any] = []
         self._recorder: Any = None
         self._recorded_s = 0.0
         self._last_t = 0.0
         self.frames_rendered = 0
         self._build_gui()
+        self.lesson_panel = LessonPanel(self.server, self.loop, lesson, self._show_step) if lesson else None
+        # the keys only with a lesson: with viser's command hotkeys registered, a second page's
+        # first click on a dropdown hung in headless Chromium (tests/test_dashboard_browser.py)
+        self.shortcuts = add_shortcuts(self.server, self.loop, self.lesson_panel) if lesson else []
         self.classroom = Classroom(self.server) if classroom else None
+        if self.lesson_panel is not None:
+            self.lesson_panel.go(0)
         self._build_static_scene(preset)
         self.loop.add_listener(self._on_notice)
         self.loop.add_preview_listener(self._on_preview)
@@ -577,6 +589,14 @@ class Dashboard:
         if self.classroom is not None:  # the L sliders' disabled state was just sent to every page
             self.classroom.lock_all()
 
+    def _show_step(self, step: Any) -> None:
+        """Show a lesson step's settings and controllers in the controls (no intents posted)."""
+        self._sync_gui(step.preset)
+        with self.server.atomic():
+            self.compare_cb.value = len(step.controllers) > 1
+            for name, h in self.compare_pick.items():
+                h.value = name in step.controllers
+
     def load_preset(self, preset: Preset) -> None:
         """Fly ``preset`` from its start and show its values in the controls."""
         self.loop.post(LoadPreset(preset))
@@ -613,10 +633,27 @@ class Dashboard:
     # --- notices ------------------------------------------------------------------
     def _on_notice(self, kind: str, text: str) -> None:
         color = {"error": "red", "warning": "yellow", "info": "blue"}.get(kind, "blue")
+        self._notice_seq = self.loop.intent_seq  # it describes the run as of this intent
         self._last_notice = f"{kind}: {text}"
         self.notice_md.content = f"**{kind}:** {text}"
+        toasts = []
         for client in self.server.get_clients().values():
-            client.add_notification(kind.capitalize(), text, color=color, auto_close_seconds=12.0)
+            toasts.append(
+                client.add_notification(kind.capitalize(), text, color=color, auto_close_seconds=12.0)
+            )
+        self._toasts = toasts
+
+    def _clear_stale_notice(self) -> None:
+        """A notice describes the run it was said about: once that run is gone (new flights, a
+        reset), the notice line and its pop-ups go too."""
+        if not self._last_notice or self.loop.state_seq <= self._notice_seq:
+            return
+        self._last_notice = ""
+        self.notice_md.content = ""
+        for toast in self._toasts:
+            with contextlib.suppress(Exception):  # a page that closed meanwhile
+                toast.remove()
+        self._toasts = []
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         if self._last_notice:
@@ -716,6 +753,7 @@ class Dashboard:
                 self._update_plots(snap)
             if n % 10 == 0:
                 self._update_text(snap)
+                self._clear_stale_notice()
         if n % 10 == 5:  # 2 Hz, outside the atomic block: it filters whole traces
             self.diagnostics_panel.render()
         if self.vehicle_panel is not None:
@@ -784,6 +822,10 @@ class Dashboard:
             "| controller | axis | RMSE m | max m | chatter N m/s | effort |",
             "|---|---|---|---|---|---|",
         ]
+        stride = max((getattr(f.sim.trace, "stride", 1) for f in self.loop.flights), default=1)
+        if stride > 1:  # a long run: the live trace keeps every stride-th step (bounded memory)
+            rate = 1.0 / (stride * snap.preset.sim.control_period)
+            lines.append(f"| _metrics from the trace kept at {rate:g} Hz_ | | | | | |")
         for f in snap.flights:
             for axis, m in f.metrics.items():
                 lines.append(
@@ -936,19 +978,29 @@ def serve(
     mavlink: Any = None,
     publisher: Any = None,
     classroom: bool = False,
+    lesson_name: str | None = None,
 ) -> int:
     """Run the dashboard until Ctrl-C or SIGTERM; returns the exit status."""
     from dataclasses import replace
 
-    preset = load_preset(preset_name)
+    from stviz.lessons import load_lesson
+
+    lesson = load_lesson(lesson_name) if lesson_name else None
+    preset = lesson.steps[0].preset if lesson else load_preset(preset_name)
+    problem = live_duration_problem(preset)
+    if problem is not None:
+        raise UserError(f"--preset {preset_name}: {problem}")
     if controller:
         preset = replace(preset, controller=controller)
     warn_if_public(host)
-    dash = Dashboard(preset, host, port, mavlink=mavlink, publisher=publisher, classroom=classroom)
-    banner = f"stviz dashboard on {dash.url}  (preset {preset.name}; Ctrl-C stops)"
+    dash = Dashboard(
+        preset, host, port, mavlink=mavlink, publisher=publisher, classroom=classroom, lesson=lesson
+    )
+    what = f"lesson {lesson.name}" if lesson else f"preset {preset.name}"
+    banner = f"stviz dashboard on {dash.url}  ({what}; Ctrl-C stops)"
     if dash.classroom is not None:
         teacher, room = class_urls(host, dash.port, dash.classroom.token)
-        banner = f"stviz dashboard, classroom (preset {preset.name}; Ctrl-C stops)\nteacher: {teacher}\nclass: {room}"
+        banner = f"stviz dashboard, classroom ({what}; Ctrl-C stops)\nteacher: {teacher}\nclass: {room}"
     return run_until_stopped(dash, banner)
 
 

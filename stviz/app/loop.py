@@ -23,9 +23,10 @@ from numpy.typing import NDArray
 from stviz.analysis import AxisMetrics
 from stviz.conditions import AxisReport, preset_report
 from stviz.control import REGISTRY
+from stviz.disturbance import DisturbanceSeries
 from stviz.presets import Event, Preset, PresetError, events_for, live_key, with_fields
 from stviz.results import compute_metrics
-from stviz.sim import COL, DIVERGED, FINISHED, RUNNING, Simulation, change_field
+from stviz.sim import COL, DIVERGED, FINISHED, RUNNING, TRACE_COLUMNS, Simulation, change_field
 
 SPEEDS = (0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
 #: seconds of history in the live plots
@@ -39,6 +40,18 @@ TRAIL_POINTS = 600
 LAG_WINDOW_S = 10.0
 #: further behind than this (wall s), the loop drops the time it owes instead of catching up
 MAX_BEHIND_S = 0.5
+#: rows a flight's live trace holds (65,536: 655 s at the 100 Hz control rate, about 19 MB);
+#: past that it keeps every other row, so it covers the whole run at half the rate, and so on
+TRACE_ROWS = 2**16
+#: simulated seconds the preview (ghost path) flies: longer presets preview their first part
+PREVIEW_S = 300.0
+#: the longest run the dashboard flies (s): its disturbance realisation is drawn for the whole
+#: run up front (a day-long Dryden wind is 0.5 GB and 25 s of drawing), so longer is refused
+LIVE_MAX_DURATION_S = 3600.0
+#: changes recorded in one run (each one a timed event of the export); more are refused
+MAX_EVENTS = 10_000
+#: intents kept in ``SimLoop.applied``
+APPLIED_KEPT = 10_000
 
 # --- intents ------------------------------------------------------------------
 
@@ -66,7 +79,12 @@ class SetCompare:
 
 @dataclass(frozen=True)
 class LoadPreset:
+    """Fly ``preset`` from t = 0. ``controllers``: fly these (several: side by side), else the
+    preset's or the comparison's; ``keep_events``: fly its timed events too (a lesson's step)."""
+
     preset: Preset
+    controllers: tuple[str, ...] = ()
+    keep_events: bool = False
 
 
 @dataclass(frozen=True)
@@ -145,6 +163,67 @@ class RingBuffer:
         if self._n < self._buf.shape[0]:
             return self._buf[: self._n].copy()
         return np.concatenate((self._buf[self._i :], self._buf[: self._i]))
+
+
+class LiveTrace:
+    """A flight's trace since reset in bounded memory: ``Trace``'s interface, at most ``capacity`` rows.
+
+    Every control step is kept until ``capacity`` rows; then every other row is dropped and
+    from then on only every second step is kept (``stride`` 2), then 4, and so on: the whole
+    run, at 100/``stride`` Hz. Runs shorter than ``capacity`` steps are the full trace, row for
+    row as ``stviz run`` writes it.
+    """
+
+    def __init__(self, capacity: int = TRACE_ROWS) -> None:
+        self._buf = np.full((capacity, len(TRACE_COLUMNS)), np.nan)
+        self.n = 0
+        self.stride = 1
+        self._seen = 0  #: steps offered since clear
+
+    def append(self, row: NDArray[np.float64]) -> None:
+        k, self._seen = self._seen, self._seen + 1
+        if k % self.stride:
+            return
+        if self.n == self._buf.shape[0]:
+            half = self._buf[::2].copy()  # rows at steps 0, 2s, 4s, ...: those a doubled stride keeps
+            self.n = len(half)
+            self._buf[: self.n] = half
+            self.stride *= 2
+            if k % self.stride:
+                return
+        self._buf[self.n] = row
+        self.n += 1
+
+    def clear(self) -> None:
+        self.n = 0
+        self.stride = 1
+        self._seen = 0
+
+    @property
+    def data(self) -> NDArray[np.float64]:
+        return self._buf[: self.n]
+
+    def __getitem__(self, column: str) -> NDArray[np.float64]:
+        return self._buf[: self.n, COL[column]]
+
+
+def live_duration_problem(preset: Preset) -> str | None:
+    """Why the dashboard will not fly ``preset`` (its duration), or None."""
+    d = preset.sim.duration
+    if d <= LIVE_MAX_DURATION_S:
+        return None
+    return (
+        f"sim.duration: {d:g} s is longer than the dashboard flies ({LIVE_MAX_DURATION_S:g} s at most, "
+        "to bound its memory); stviz run --preset FILE flies it headless"
+    )
+
+
+def live_simulation(preset: Preset, name: str, series: DisturbanceSeries) -> Simulation:
+    """A ``Simulation`` whose trace is a ``LiveTrace`` (never the whole-duration preallocation)."""
+    sim = Simulation(preset, name, series=series, record=False)
+    sim.trace = LiveTrace()  # type: ignore[assignment]
+    sim.record = True
+    return sim
 
 
 #: trace columns kept for the live plots, in this order
@@ -266,7 +345,12 @@ class SimLoop:
         self._preview_listeners: list[Callable[[NDArray[np.float64], int], None]] = []
         self._preview_request = threading.Event()
         self._preview_version = 0
-        self.applied: list[Intent] = []  #: every intent applied, in order (for tests and the log)
+        #: the last APPLIED_KEPT intents applied, in order (for tests and the log)
+        self.applied: deque[Intent] = deque(maxlen=APPLIED_KEPT)
+        self.intent_seq = 0  #: how many intents have started applying
+        #: ``intent_seq`` when the run last changed (new flights, a reset): a notice said before
+        #: that describes a run that is gone
+        self.state_seq = 0
         #: what the run since the last reset started from (its controller the primary one then)
         self.run_start: Preset = self.preset
         #: the changes applied to the flights since the last reset, each at the step it took effect
@@ -301,12 +385,13 @@ class SimLoop:
 
     def _build_flights(self) -> None:
         series = self.preset.build_disturbances()
-        self.flights = [Flight(n, Simulation(self.preset, n, series=series)) for n in self.flown]
+        self.flights = [Flight(n, live_simulation(self.preset, n, series)) for n in self.flown]
         self.version += 1
         self._new_run()
 
     def _new_run(self) -> None:
         """The flights start from the settings now: the export's base; no changes recorded yet."""
+        self.state_seq = self.intent_seq
         self.run_start = dataclasses.replace(self.preset, controller=self.primary)
         self.events = []
 
@@ -340,6 +425,7 @@ class SimLoop:
             n += 1
 
     def _apply(self, intent: Intent) -> None:
+        self.intent_seq += 1
         if isinstance(intent, SetField):
             self._set_field(intent.key, intent.value)
         elif isinstance(intent, SetController):
@@ -361,11 +447,21 @@ class SimLoop:
             self._build_flights()
             self.playing = True  # a new comparison starts flying at once
         elif isinstance(intent, LoadPreset):
+            problem = live_duration_problem(intent.preset)
+            if problem is not None:
+                self._notify("error", f"preset {intent.preset.name} refused: {problem}")
+                return
             notes: list[tuple[str, str]] = []
-            self.preset = self._without_events(intent.preset, notes)
+            self.preset = intent.preset if intent.keep_events else self._without_events(intent.preset, notes)
             for kind, text in notes:
                 self._notify(kind, text)
-            self.primary = intent.preset.controller if not self.compare else self.primary
+            names = tuple(n for n in intent.controllers if n in REGISTRY)
+            if names:
+                self.compare = len(names) > 1
+                self.compare_names = names if self.compare else self.compare_names
+                self.primary = names[0]
+            else:
+                self.primary = intent.preset.controller if not self.compare else self.primary
             self._build_flights()
             self.playing = True
             self._request_preview()
@@ -389,11 +485,21 @@ class SimLoop:
             self.metrics_from = max(0.0, float(intent.seconds))
 
     def _set_field(self, key: str, value: object) -> None:
+        if live_key(key) and len(self.events) >= MAX_EVENTS:
+            self._notify(
+                "error",
+                f"rejected: {key}: this run already holds {MAX_EVENTS} changes (each one an event of the "
+                "exported preset); press Reset to change more",
+            )
+            return
         try:
             if live_key(key):
                 new = self._change(key, value)
             else:  # vehicle, initial state, reference, timing: a new run
                 new = with_fields(self.preset, {key: value}, check_hurwitz=False)
+                problem = live_duration_problem(new)
+                if problem is not None:
+                    raise PresetError(problem)
         except PresetError as err:
             self._notify("error", f"rejected: {err}")
             return
@@ -422,6 +528,7 @@ class SimLoop:
             self.run_start = dataclasses.replace(new, controller=self.primary)
         else:
             self.events += events_for(round(k * sims[0].period, 9), key, new)
+            del self.events[MAX_EVENTS:]  # the guard in _set_field refused the change past the cap
         return new
 
     def _reset(self) -> None:
@@ -604,6 +711,8 @@ class SimLoop:
         with self._lock:
             preset, name, version = self.preset, self.primary, self._preview_version
             series = self._series()
+        if preset.sim.duration > PREVIEW_S:  # bounded: a day-long preset previews its first part
+            preset = dataclasses.replace(preset, sim=dataclasses.replace(preset.sim, duration=PREVIEW_S))
         sim = Simulation(preset, name, series=dataclasses.replace(series), record=True)
         sim.run()
         tr = sim.trace
@@ -633,8 +742,9 @@ class SimLoop:
         ``stviz run --preset FILE`` flies it bit for bit as the dashboard did. Changes made after
         every flight stopped (end, divergence) changed no flight and are not in it.
         """
-        with self._lock:
-            return dataclasses.replace(self.run_start, events=tuple(self.events))
+        with self._lock:  # changes made at a step before the step's own timed events, as flown
+            events = sorted((*self.events, *self.run_start.events), key=lambda e: e.t)
+            return dataclasses.replace(self.run_start, events=tuple(events))
 
     # --- reading --------------------------------------------------------------
     def snapshot(self) -> Snapshot:
