@@ -446,7 +446,6 @@ def cmd_lessons(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve, "replay": cmd_replay}
 def cmd_accuracy(args: argparse.Namespace) -> int:
     names = _controller_list(args.controller, "super-twisting")
     if args.out is not None:
@@ -454,6 +453,7 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
     return accuracy.main(args, names)
 
 
+COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve, "replay": cmd_replay}
 COMMANDS |= {"sweep": cmd_sweep, "bench": cmd_bench, "tune": tune_cli.main, "accuracy": cmd_accuracy}
 COMMANDS["lessons"] = cmd_lessons
 
