@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from stviz import kernel
+from stviz import chattering, kernel
 from stviz.analysis import hurwitz
 from stviz.control import REGISTRY, laws
 from stviz.presets import PresetError, load_preset
@@ -136,6 +136,15 @@ def test_implicit_discretisation_removes_the_discretisation_chattering_at_20_ms(
         assert _tv_per_s(implicit, tau) < _tv_per_s(explicit, tau) / 10
         # and the surface is held more tightly, not less (caption: 0.017 -> 0.0049 m/s^3)
         assert _rms(_late(implicit, s_col)) < _rms(_late(explicit, s_col)) / 2.5
+    # the chattering amplitude (stviz.chattering, after Perez-Ventura & Fridman) on the torque and on
+    # the rotors after lag and clipping: 0.0026 -> 0.0002 N m, 0.0059 -> 0.0005 N; the explicit law
+    # chatters at the Nyquist frequency (25 Hz at T = 20 ms), the implicit one does not
+    ce, ci = chattering.trace_chattering(explicit, LATE), chattering.trace_chattering(implicit, LATE)
+    for axis in ("x", "y"):
+        for signal in ("torque", "rotors"):
+            assert ci[axis][signal].amplitude < ce[axis][signal].amplitude / 5, (axis, signal)
+        assert ce[axis]["torque"].frequency_hz == pytest.approx(25.0, abs=1.0)
+        assert ci[axis]["torque"].frequency_hz < 20.0
 
 
 def test_the_integrals_estimate_in_the_prediction_keeps_s_in_the_band_the_nominal_one_does_not():
