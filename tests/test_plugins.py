@@ -378,3 +378,32 @@ def test_the_mavlink_publisher_flies_a_plugin(loaded, tmp_path):
     assert len(positions) > 10
     north, east, down = positions[0]  # paper-sim starts at (x, y, z) = (5, 2, 2) m ENU
     assert abs(north - 2.0) < 0.3 and abs(east - 5.0) < 0.3 and abs(down + 2.0) < 0.3, positions[0]
+
+
+@pytest.mark.slow
+def test_an_installed_package_registers_its_controller_by_entry_point(tmp_path):
+    import os
+
+    site = tmp_path / "site"
+    (site / "theirpkg").mkdir(parents=True)
+    (site / "theirpkg" / "__init__.py").write_text(BOOM.replace('name = "boom"', 'name = "their-law"'))
+    info = site / "theirpkg-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: theirpkg\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[stviz.controllers]\ntheir-law = theirpkg:Boom\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(site)])}
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "stviz", *args], capture_output=True, text=True,
+                              env=env, cwd=tmp_path, timeout=300)  # fmt: skip
+
+    res = run("run", "--controller", "their-law,pd", "--set", "sim.duration=1")
+    assert res.returncode == 0, res.stderr
+    assert "their-law" in res.stdout and "pd " in res.stdout
+    (info / "entry_points.txt").write_text("[stviz.controllers]\ntheir-law = theirpkg:Missing\n")
+    res = run("run", "--controller", "pd", "--set", "sim.duration=1")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.stderr.strip().splitlines() == [
+        "stviz: error: entry point their-law = theirpkg:Missing (stviz.controllers): cannot load: "
+        "AttributeError: module 'theirpkg' has no attribute 'Missing'"
+    ], res.stderr
