@@ -407,3 +407,22 @@ def test_an_installed_package_registers_its_controller_by_entry_point(tmp_path):
         "stviz: error: entry point their-law = theirpkg:Missing (stviz.controllers): cannot load: "
         "AttributeError: module 'theirpkg' has no attribute 'Missing'"
     ], res.stderr
+
+
+@pytest.mark.slow
+def test_a_plugin_sweep_on_dask_equals_the_local_one(loaded):
+    distributed = pytest.importorskip("distributed")
+    from stviz.sweep import run_sweep
+
+    p = load_preset("paper-sim", ["sim.duration=25"])
+    grid, kw = {"controllers.lqr.q_vel": [5.0, 20.0]}, {"seeds": 2, "controller": "lqr", "metrics_from": 10}
+    local = run_sweep(p, grid, **kw)
+    with (
+        distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None,
+                                 host="127.0.0.1", protocol="tcp://") as cluster,
+        distributed.Client(cluster, set_as_default=False) as client,
+    ):  # fmt: skip
+        on_dask = run_sweep(p, grid, client=client, **kw)
+    assert on_dask.timing["backend"].startswith("dask")
+    np.testing.assert_array_equal(on_dask.values, local.values)
+    assert np.all(np.isfinite(local.values))
