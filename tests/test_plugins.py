@@ -304,7 +304,7 @@ def test_the_api_summary_is_what_summary_json_holds(loaded, tmp_path):
 
     out = tmp_path / "out"
     res = run_cli("run", "--controller-file", str(LQR), "--controller", "lqr,super-twisting",
-                  "--metrics-from", "20", "--out", str(out))  # fmt: skip
+                  "--metrics-from", "20", "--out", str(out), "--plot")  # fmt: skip
     assert res.returncode == 0, res.stderr
     runs = stviz.compare(controllers="lqr,super-twisting", controller_file=LQR, metrics_from=20)
     assert json.loads(json.dumps(runs.summary())) == json.loads((out / "summary.json").read_text())
@@ -316,8 +316,10 @@ def test_the_api_summary_is_what_summary_json_holds(loaded, tmp_path):
         "x",
         "s_x",
     }
-    figs = one.plot()
-    assert len(figs) == 4 and all(f.axes for f in figs)
+    figs = one.plot(out=tmp_path / "figs")  # the figures of --plot, as Figures and as the same files
+    cli_pngs = sorted(p.name for p in (out / "lqr").glob("*.png"))
+    assert len(figs) == len(cli_pngs) >= 4 and all(f.axes for f in figs)
+    assert sorted(p.name for p in (tmp_path / "figs").glob("*.png")) == cli_pngs
     with pytest.raises(PresetError, match=r"controllers\.lqr\.q_pos: must be <= 1000"):
         stviz.fly(controller="lqr", set={"controllers.lqr.q_pos": 1e6})
 
