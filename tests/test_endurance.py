@@ -12,6 +12,7 @@ import json
 import time
 
 import numpy as np
+import pytest
 import websockets
 
 from stviz.app.dashboard import Dashboard
@@ -55,10 +56,21 @@ async def viewer(port: int, seconds: float, buckets: list[int]) -> None:
 
 
 def test_twenty_viewers_for_a_minute_in_compare_mode(capsys):
+    many_viewers(VIEWERS, capsys)
+
+
+@pytest.mark.benchmark
+@pytest.mark.slow
+def test_bench_a_class_of_forty_for_a_minute_in_compare_mode(capsys):
+    """Issue 13's class of 40: the same measure, twice the viewers (figures in the README)."""
+    many_viewers(40, capsys)
+
+
+def many_viewers(viewers: int, capsys) -> None:  # type: ignore[no-untyped-def]
     dash = make_dash(1.0)
     try:
         n_buckets = int(VIEW_S // 10)
-        buckets = [[0] * n_buckets for _ in range(VIEWERS)]
+        buckets = [[0] * n_buckets for _ in range(viewers)]
         dash.loop.lag_history.clear()
         sim0 = dash.loop.periods_stepped
         mem0 = None
@@ -77,7 +89,7 @@ def test_twenty_viewers_for_a_minute_in_compare_mode(capsys):
         simulated = (dash.loop.periods_stepped - sim0) * 0.01
         lag = dash.loop.lag_percentiles()
         figures = {
-            "viewers": VIEWERS,
+            "viewers": viewers,
             "wall_s": round(wall, 1),
             "simulated_s": round(simulated, 1),
             "lag_ms": {k: round(v * 1e3, 1) for k, v in lag.items()},
