@@ -90,3 +90,12 @@ def set_slider(page, label: str, value: float) -> None:  # type: ignore[no-untyp
     box = number_input_of(page, label)
     box.fill(f"{value:g}")
     box.press("Enter")
+
+
+def dismiss_webgl_notice(page) -> None:  # type: ignore[no-untyped-def]
+    """Close viser's "software WebGL" pop-up (only test browsers render in software) before a screenshot."""
+    notice = page.locator(".mantine-Notification-root", has_text="Software WebGL")
+    for i in range(notice.count()):
+        notice.nth(i).locator("button").first.click()
+    if notice.count():
+        notice.first.wait_for(state="detached", timeout=10_000)

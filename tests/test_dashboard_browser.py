@@ -16,7 +16,7 @@ from stviz import sim as S
 from stviz.app.dashboard import Dashboard
 from stviz.app.loop import LoadPreset
 from stviz.presets import load_preset
-from tests.browser import SCREENSHOTS, free_port, launch, select, set_slider, wait_for
+from tests.browser import SCREENSHOTS, dismiss_webgl_notice, free_port, launch, select, set_slider, wait_for
 from tests.conftest import run_cli
 
 
@@ -68,6 +68,7 @@ def test_page_loads_and_the_scene_renders_and_moves(page, dash):
     wait_for(changed, 120, "the 3-D canvas to change as the vehicle flies")
     assert dash.frames_rendered > 10
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    dismiss_webgl_notice(page)
     page.screenshot(path=str(SCREENSHOTS / "dashboard.png"))
 
 
@@ -117,6 +118,12 @@ def test_reset_returns_to_the_initial_state(page, dash):
         first = sim.trace.data[0].copy()
         assert sim.trace.n == sim.k
     assert first[S.COL["t"]] == 0.0
+    from stviz.app.scene import framing
+
+    path = dash.loop.preset.build_reference().path(100)
+    _, centre = framing(np.vstack([path, dash.loop.preset.initial.position]))
+    client = next(iter(dash.server.get_clients().values()))  # the page reports the framed camera back
+    wait_for(lambda: np.linalg.norm(client.camera.look_at - centre) < 1.0, 60, "the camera framing the path")
     np.testing.assert_array_equal(
         first[[S.COL["x"], S.COL["y"], S.COL["z"]]], dash.loop.preset.initial.position
     )
@@ -142,12 +149,17 @@ def test_compare_mode_flies_the_paper_pd_the_pid_and_super_twisting(page, dash):
     wait_for(lambda: [f.name for f in dash.loop.flights] == three, 120, "three flights")
     wait_for(lambda: set(dash._vehicles) == set(three), 120, "three vehicles in the scene")
     assert dash.server.scene._handle_from_node_name.get("/vehicles/pid") is not None
+    for n in three:  # each vehicle labelled, and the legend names it with its colour
+        assert dash.server.scene._handle_from_node_name.get(f"/vehicles/{n}/label") is not None
+    wait_for(lambda: all(n in dash.legend_md.content for n in three), 30, "the legend")
+    assert "**pid** purple" in dash.legend_md.content and "**pd** red" in dash.legend_md.content
     wait_for(lambda: flight(dash).t > 6.0, 120, "the comparison to fly a while")
     wait_for(
         lambda: all(f"| {n} | x" in dash.analysis_md.content for n in three), 120, "metrics for every one"
     )
     page.get_by_text("tracking error e_x (m)").first.scroll_into_view_if_needed()
     time.sleep(1.0)
+    dismiss_webgl_notice(page)
     page.screenshot(path=str(SCREENSHOTS / "compare.png"))
     page.get_by_label("Compare mode", exact=True).uncheck()
     wait_for(lambda: len(dash.loop.flights) == 1, 120, "back to one flight")

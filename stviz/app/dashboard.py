@@ -353,6 +353,7 @@ class Dashboard:
             "**stviz**: super-twisting vs the paper's PD and the PID practitioners fly, on the paper's cubic path."
         )
         self.status_md = gui.add_markdown("starting…")
+        self.legend_md = gui.add_markdown("")
         self.notice_md = gui.add_markdown("")
 
         with gui.add_folder("Run"):
@@ -678,8 +679,9 @@ class Dashboard:
         self.wind_arrow = s.add_arrows(
             "/wind", np.zeros((1, 2, 3)), sc.WIND_COLOR, shaft_radius=0.04, head_radius=0.1, head_length=0.25
         )
-        self.server.initial_camera.position = (center[0] - 6.0, center[1] - 16.0, 12.0)
-        self.server.initial_camera.look_at = (center[0], center[1], 1.0)
+        position, look_at = sc.framing(np.vstack([path, preset.initial.position]))
+        self.server.initial_camera.position = tuple(position)
+        self.server.initial_camera.look_at = tuple(look_at)
 
     def _refresh_reference(self, preset: Preset) -> None:
         self.ref_path.points = sc.segments(preset.build_reference().path(300))
@@ -693,7 +695,7 @@ class Dashboard:
                 h.remove()
             self._vehicles, self._trails = {}, {}
             arm = snap.preset.vehicle.arm_length
-            for f in snap.flights:
+            for i, f in enumerate(snap.flights):
                 color = sc.color_of(f.name)
                 self._vehicles[f.name] = sc.add_quadrotor(
                     self.server.scene, f"/vehicles/{f.name}", color, arm, self.scale_sl.value
@@ -701,10 +703,25 @@ class Dashboard:
                 self._trails[f.name] = self.server.scene.add_line_segments(
                     f"/trails/{f.name}", sc.segments(f.position[None, :]), color, thickness=0.04
                 )
+                self.server.scene.add_label(
+                    f"/vehicles/{f.name}/label", f.name,  # staggered: side by side they overlap
+                    position=(0.0, 0.0, (0.5 + 0.4 * i) * self.scale_sl.value), anchor="bottom-center",
+                )  # fmt: skip
+            self.legend_md.content = sc.legend_markdown(tuple(f.name for f in snap.flights))
             self._refresh_reference(snap.preset)
         self._version = snap.version
         self._epoch = snap.epoch
         self._restart_recording()
+
+    def _frame_cameras(self, snap: Snapshot) -> None:
+        """Every page's camera shows the whole path and the vehicles (on new flights and on reset)."""
+        path = snap.preset.build_reference().path(100)
+        where = [f.position for f in snap.flights if np.all(np.isfinite(f.position))]
+        position, look_at = sc.framing(np.vstack([path, *where]) if where else path)
+        for client in self.server.get_clients().values():
+            with contextlib.suppress(Exception):  # a page that closed meanwhile
+                client.camera.position = tuple(position)
+                client.camera.look_at = tuple(look_at)
 
     def _on_preview(self, path: NDArray[np.float64], version: int) -> None:
         self.ghost.points = sc.segments(path)
@@ -729,9 +746,11 @@ class Dashboard:
         if snap.version != self._version:
             self._rebuild_vehicles()
             snap = self.loop.snapshot()
+            self._frame_cameras(snap)
         elif snap.epoch != self._epoch:  # a reset: same vehicles, fresh trails and recording
             self._epoch = snap.epoch
             self._restart_recording()
+            self._frame_cameras(snap)
         with self.server.atomic():
             for f in snap.flights:
                 h = self._vehicles.get(f.name)

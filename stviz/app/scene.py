@@ -33,6 +33,10 @@ def color_of(name: str) -> tuple[int, int, int]:
     return PLUGIN_COLORS[plugins.index(name) % len(PLUGIN_COLORS)] if name in plugins else (100, 100, 100)
 
 
+#: each controller's colour by name, for the legend (viser's text has no colour)
+COLOR_NAMES: dict[str, str] = {
+    "pd": "red", "super-twisting": "blue", "smc-sign": "orange", "smc-tanh": "green", "pid": "purple",
+}  # fmt: skip
 REFERENCE_COLOR = (30, 30, 30)
 GHOST_COLOR = (150, 190, 235)
 WIND_COLOR = (120, 80, 200)
@@ -101,3 +105,22 @@ def segments(points: NDArray[np.float64]) -> NDArray[np.float64]:
     if len(pts) < 2:
         pts = np.zeros((2, 3)) if len(pts) == 0 else np.vstack([pts, pts])
     return np.stack([pts[:-1], pts[1:]], axis=1)
+
+
+def legend_markdown(names: tuple[str, ...]) -> str:
+    """One line naming each flown vehicle by its colour, and the other lines in the scene."""
+    flown = " · ".join(f"**{n}** {COLOR_NAMES.get(n) or hex_color(color_of(n))}" for n in names)
+    return f"{flown} · reference path black · predicted flight light blue"
+
+
+def framing(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A camera (position, look_at) that shows every point (n, 3), from behind-left and above."""
+    pts = points[np.all(np.isfinite(points), axis=1)]
+    if len(pts) == 0:
+        pts = np.zeros((1, 3))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    center = (lo + hi) / 2
+    radius = max(float(np.linalg.norm(hi - lo)) / 2, 3.0)
+    direction = np.array([-0.35, -0.85, 0.55])
+    direction /= np.linalg.norm(direction)
+    return center + direction * radius * 2.2, center
