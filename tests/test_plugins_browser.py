@@ -107,6 +107,17 @@ def test_the_plugin_is_offered_flies_and_its_slider_changes_its_gain_live(server
     assert proc.poll() is None
 
 
+def test_compare_mode_flies_the_plugin_beside_the_builtins(server, page):
+    page.get_by_label("chain-poles", exact=True).check()  # beside the default picks: pd, pid, super-twisting
+    page.get_by_label("Compare mode", exact=True).check()
+    page.get_by_text("flying pd, super-twisting, pid, chain-poles").first.wait_for(timeout=120_000)
+    page.get_by_role("button", name="Play", exact=True).click()
+    t0 = sim_time(page)
+    wait_for(lambda: sim_time(page) > t0 + 1.0, 120, "the four flights to fly")
+    page.get_by_label("Compare mode", exact=True).uncheck()
+    page.get_by_text("flying chain-poles").first.wait_for(timeout=120_000)
+
+
 def test_an_unknown_controller_upload_is_refused_with_a_notice(server, page):
     _, _, d = server
     theirs = d / "theirs.toml"
