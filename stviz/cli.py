@@ -100,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--port", type=_port, default=8080, help="port (default: 8080)")
     serve.add_argument("--lesson", default=None, metavar="NAME|FILE.toml",
                        help="step through a lesson (stviz lessons lists them); its first step's preset")  # fmt: skip
+    serve.add_argument("--present", action="store_true",
+                       help="big-screen layout: the plots in a wide panel beside the scene")  # fmt: skip
     serve.add_argument("--classroom", action="store_true",
                        help="only the teacher's URL (printed with a secret token) steers; the class URL watches")  # fmt: skip
     serve.add_argument("--mavlink", nargs="?", const="udpin:127.0.0.1:14550", default=None, metavar="URL",
@@ -206,7 +208,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     _announce_compile()
     return serve(
         args.preset, args.host, args.port, args.controller, mavlink=link, publisher=publisher,
-        classroom=args.classroom, lesson_name=args.lesson,
+        classroom=args.classroom, lesson_name=args.lesson, present=args.present,
     )  # fmt: skip
 
 

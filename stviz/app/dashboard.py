@@ -60,6 +60,8 @@ from stviz.presets import (
 from stviz.sim import TRACE_COLUMNS
 
 RENDER_HZ = 20.0
+#: width (px) of the plots panel in the presentation layout: readable across a room on 1920x1080
+PRESENT_PLOTS_WIDTH = 760
 PC = {c: i for i, c in enumerate(PLOT_COLUMNS)}
 
 
@@ -247,10 +249,13 @@ class Dashboard:
         publisher: Any = None,
         classroom: bool = False,
         lesson: Any = None,
+        present: bool = False,
     ) -> None:
         """``mavlink``: a ``MavlinkLink`` to mirror (opened here); ``publisher``: a ``SimPublisher``;
         ``classroom``: only the teacher's token steers (``stviz.app.classroom``); ``lesson``: a
-        ``stviz.lessons.Lesson`` to step through."""
+        ``stviz.lessons.Lesson`` to step through; ``present``: the big-screen layout (plots in a
+        wide panel beside the scene)."""
+        self.present = present
         check_port_free(host, port)
         self.loop = SimLoop(preset)
         self._conditions_cache: tuple[Preset, float, list[str]] | None = None
@@ -477,7 +482,7 @@ class Dashboard:
             )  # fmt: skip
             self.metrics_from.on_update(self._post(lambda e: SetMetricsFrom(float(e.target.value))))
             self.analysis_md = gui.add_markdown("")
-        self.plots_folder = gui.add_folder("Plots")
+        self.plots_folder = self._plots_container()
         self._build_plots()
         from stviz.app.diagnostics_panel import DiagnosticsPanel
 
@@ -536,6 +541,16 @@ class Dashboard:
 
     def _compare_intent(self) -> SetCompare:
         return SetCompare(self.compare_cb.value, tuple(n for n, h in self.compare_pick.items() if h.value))
+
+    def _plots_container(self) -> Any:
+        """The side bar's Plots folder; for a big screen (``present``), a wide panel docked left."""
+        if not self.present:
+            return self.server.gui.add_folder("Plots")
+        panel = self.server.gui.add_panel()
+        tab = panel.add_tab("Plots")
+        panel.dock_left()
+        panel.set_width(PRESENT_PLOTS_WIDTH)
+        return tab
 
     def _build_plots(self, names: tuple[str, ...] | None = None) -> None:
         """(Re)create the uPlot charts with one series per flown controller.
@@ -998,6 +1013,7 @@ def serve(
     publisher: Any = None,
     classroom: bool = False,
     lesson_name: str | None = None,
+    present: bool = False,
 ) -> int:
     """Run the dashboard until Ctrl-C or SIGTERM; returns the exit status."""
     from dataclasses import replace
@@ -1013,7 +1029,14 @@ def serve(
         preset = replace(preset, controller=controller)
     warn_if_public(host)
     dash = Dashboard(
-        preset, host, port, mavlink=mavlink, publisher=publisher, classroom=classroom, lesson=lesson
+        preset,
+        host,
+        port,
+        mavlink=mavlink,
+        publisher=publisher,
+        classroom=classroom,
+        lesson=lesson,
+        present=present,
     )
     what = f"lesson {lesson.name}" if lesson else f"preset {preset.name}"
     banner = f"stviz dashboard on {dash.url}  ({what}; Ctrl-C stops)"
