@@ -122,6 +122,19 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("log", metavar="LOG", help="a MAVLink .tlog, ArduPilot .bin or PX4 .ulg file")
     rp.add_argument("--summary", action="store_true",
                     help="print a JSON summary (duration, message counts, rates, ENU range) and exit")  # fmt: skip
+    rp.add_argument("--score", action="store_true",
+                    help="score the flight against a preset's cubic reference; fly it in simulation too")  # fmt: skip
+    rp.add_argument(
+        "--preset",
+        default=None,
+        metavar="NAME|FILE.toml",
+        help="reference to score against (default: paper-sim)",
+    )
+    rp.add_argument("--anchor", default=None, metavar="origin|arm|SECONDS",
+                    help="where the reference starts: the log's own frame and clock (origin, default), "
+                    "the vehicle when it armed, or at a log time")  # fmt: skip
+    rp.add_argument("--controller", default=None, metavar="NAME|all",
+                    help="controllers to fly from the logged state (default: the preset's)")  # fmt: skip
     rp.add_argument("--speed", type=_speed, default=1.0, help="playback speed, 0.25 to 20 (default 1)")
     rp.add_argument("--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1)")
     rp.add_argument("--port", type=_port, default=8080, help="port (default: 8080)")
@@ -219,12 +232,37 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     if Path(args.log).is_dir():
         raise UsageError(f"{args.log}: is a folder, not a flight log (give a .tlog, .bin or .ulg file)")
+    score = _replay_score(args)
     if args.summary:
-        print(json.dumps(summarize(args.log), indent=2))
+        if score is None:
+            print(json.dumps(summarize(args.log), indent=2))
+        else:
+            from stviz.mavlink.scoring import replay_summary
+
+            _announce_compile()
+            print(json.dumps(replay_summary(args.log, *score), indent=2))
         return EXIT_OK
     from stviz.app.replay import replay
 
-    return replay(args.log, args.host, args.port, args.speed)
+    return replay(args.log, args.host, args.port, args.speed, score)
+
+
+def _replay_score(args: argparse.Namespace) -> tuple[Any, Any, list[str]] | None:
+    """(preset, anchor, controllers) of ``stviz replay --score``, or None without --score."""
+    if not args.score:
+        for flag in ("preset", "anchor", "controller"):
+            if getattr(args, flag) is not None:
+                raise UsageError(f"--{flag}: sets how --score scores the flight, so it needs --score")
+        return None
+    from stviz.mavlink.scoring import parse_anchor
+    from stviz.presets import load_preset
+
+    preset = load_preset(args.preset or "paper-sim")
+    try:
+        anchor = parse_anchor(args.anchor or "origin")
+    except ValueError as err:
+        raise UsageError(f"--anchor: {err}") from None
+    return preset, anchor, _controller_list(args.controller, preset.controller)
 
 
 def cmd_presets(args: argparse.Namespace) -> int:

@@ -1,4 +1,10 @@
-"""``stviz replay LOG``: a flight log played back in the 3-D scene, with a time slider."""
+"""``stviz replay LOG``: a flight log played back in the 3-D scene, with a time slider.
+
+With ``--score`` the preset's reference is drawn where the anchor puts it, with the flight's
+score, and beside the flight the paths each chosen controller flies in simulation from the
+logged state at the anchor (`stviz.mavlink.scoring`). The MAVLink inspector plots any field of
+the log over the 30 s up to the slider (`stviz.app.inspector_panel`).
+"""
 
 from __future__ import annotations
 
@@ -12,10 +18,13 @@ from numpy.typing import NDArray
 
 from stviz.app import scene as sc
 from stviz.app.dashboard import check_port_free
+from stviz.app.inspector_panel import InspectorPanel, LogSource
 from stviz.app.loop import SPEEDS
 from stviz.mavlink.logs import FlightLog, summary_of
 
 LOG_COLOR = (128, 60, 170)
+REF_COLOR = (40, 40, 40)
+SIM_COLORS = ((30, 140, 60), (220, 90, 30), (30, 110, 200), (200, 40, 120), (120, 120, 20))
 RENDER_HZ = 20.0
 
 
@@ -41,9 +50,18 @@ def pose_at(log: FlightLog, t: float) -> tuple[NDArray[np.float64], NDArray[np.f
 class ReplayDashboard:
     """A viser page that plays ``log``: vehicle, whole path, trail, time slider, play, speed."""
 
-    def __init__(self, log: FlightLog, host: str = "127.0.0.1", port: int = 8080, speed: float = 1.0) -> None:
+    def __init__(
+        self,
+        log: FlightLog,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        speed: float = 1.0,
+        score: tuple[Any, dict[str, Any]] | None = None,
+    ) -> None:
+        """``score``: (`stviz.mavlink.scoring.ScoredLog`, `simulate_from`'s result), or None."""
         check_port_free(host, port)
         self.log = log
+        self.score = score
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.host, self.port = host, self.server.get_port()
         self.server.gui.configure_theme(show_share_button=False, control_width="large")
@@ -101,6 +119,36 @@ class ReplayDashboard:
         )
         self.speed_dd.on_update(self._on_speed)
         self.follow = gui.add_checkbox("Camera follows vehicle", False)
+        if self.score is not None:
+            self._build_score(*self.score)
+        self.inspector = InspectorPanel(gui, LogSource(log), self._notify)
+
+    def _build_score(self, scored: Any, sims: dict[str, Any]) -> None:
+        gui, s = self.server.gui, self.server.scene
+        a = scored.anchor
+        grid = np.linspace(0.0, scored.window_s, 400)
+        ref = np.array([scored.reference.sample(float(g)).pos for g in grid])
+        s.add_line_segments("/score/reference", sc.segments(ref), REF_COLOR, thickness=0.05)
+        rows = [
+            "| flight | x RMSE (m) | y RMSE (m) | x max (m) | y max (m) |",
+            "|---|---:|---:|---:|---:|",
+            _score_row("**this log**", scored.metrics),
+        ]
+        for k, (name, sim) in enumerate(sims.items()):
+            color = SIM_COLORS[k % len(SIM_COLORS)]
+            s.add_line_segments(f"/score/sim/{name}", sc.segments(sim["pos"][::10]), color, thickness=0.04)
+            rows.append(_score_row(f"{name} (simulated, {sim['status']})", sim["metrics"]))
+        where = "the vehicle's clock" if scored.anchor_kind == "origin" else "log time"
+        gui.add_markdown(
+            f"**Score** against the reference anchored at {scored.anchor_kind} "
+            f"(t0 = {a.t0:.1f} s on {where}; ({a.x:.1f}, {a.y:.1f}, {a.z:.1f}) m), "
+            f"{scored.window_s:g} s:\n\n" + "\n".join(rows)
+        )
+
+    def _notify(self, kind: str, text: str) -> None:
+        color = {"error": "red", "warning": "yellow", "info": "blue"}.get(kind, "blue")
+        for client in self.server.get_clients().values():
+            client.add_notification(kind.capitalize(), text, color=color, auto_close_seconds=10.0)
 
     def _nearest_speed(self) -> float:
         return min(SPEEDS, key=lambda v: abs(v - self.speed))
@@ -141,6 +189,7 @@ class ReplayDashboard:
                 past = self.log.pos_enu[self.log.t_pos <= t]
                 if len(past) > 1:
                     self.trail.points = sc.segments(past[-2000:])
+                self.inspector.update(t)
                 self.status_md.content = (
                     f"t = **{t:.1f} s** of {self.log.duration_s:.1f} s · {'playing' if playing else 'paused'} · "
                     f"{self.speed:g}× · ENU ({pos[0]:.1f}, {pos[1]:.1f}, {pos[2]:.1f}) m"
@@ -172,14 +221,26 @@ class ReplayDashboard:
         self.server.stop()
 
 
-def replay(path: str, host: str, port: int, speed: float) -> int:
-    """Serve the replay of the log at ``path`` until Ctrl-C or SIGTERM."""
+def _score_row(name: str, m: dict[str, Any]) -> str:
+    return f"| {name} | {m['x'].rmse:.3f} | {m['y'].rmse:.3f} | {m['x'].max_abs:.3f} | {m['y'].max_abs:.3f} |"
+
+
+def replay(path: str, host: str, port: int, speed: float, score: Any = None) -> int:
+    """Serve the replay of the log at ``path`` until Ctrl-C or SIGTERM; ``score`` (preset, anchor,
+    controllers) scores it and flies the controllers from the logged state first."""
     from stviz.app.dashboard import run_until_stopped, warn_if_public
     from stviz.mavlink.logs import load_log
 
-    log = load_log(path)
+    log = load_log(path, fields=True)
+    scored = None
+    if score is not None:
+        from stviz.mavlink.scoring import score_log, simulate_from
+
+        preset, anchor, controllers = score
+        s = score_log(log, preset, anchor)
+        scored = (s, simulate_from(log, preset, s, list(controllers)))
     warn_if_public(host)
-    app = ReplayDashboard(log, host, port, speed)
+    app = ReplayDashboard(log, host, port, speed, scored)
     return run_until_stopped(
         app, f"stviz replay of {path} on {app.url}  ({log.duration_s:.1f} s; Ctrl-C stops)"
     )

@@ -16,6 +16,7 @@ import viser
 import viser.uplot as uplot
 
 from stviz.app import scene as sc
+from stviz.app.inspector_panel import InspectorPanel, LinkSource
 from stviz.errors import UserError
 from stviz.mavlink.link import MavlinkLink
 from stviz.mavlink.tracking import ReferenceAnchor, arming_anchor, reference_positions, tracking_metrics
@@ -77,7 +78,8 @@ class LiveVehiclePanel:
         gui, s = self.server.gui, self.server.scene
         with gui.add_folder("Vehicle (MAVLink)"):
             gui.add_markdown(
-                f"Mirroring `{self.link.spec.url}`, read-only: stviz sends only heartbeats and stream-rate requests."
+                f"Mirroring `{self.link.spec.url}`, read-only: stviz sends only heartbeats, stream-rate "
+                "requests and, when asked, a parameter-list request."
             )
             self.telemetry_md = gui.add_markdown("waiting for a heartbeat…")
             self.system_dd = gui.add_dropdown("System", ["(none yet)"], hint="MAVLink system id to follow")
@@ -103,6 +105,7 @@ class LiveVehiclePanel:
                 aspect=2.0,
                 scales={"x": uplot.Scale(time=False)},
             )
+        self.inspector = InspectorPanel(gui, LinkSource(self.link), self._notify)
         self.vehicle = sc.add_quadrotor(s, "/live/vehicle", LIVE_COLOR, 0.225, self._scale())
         self.trail = s.add_line_segments(
             "/live/trail", sc.segments(np.zeros((2, 3))), LIVE_COLOR, thickness=0.04
@@ -160,6 +163,7 @@ class LiveVehiclePanel:
             self._stale_drawn = st.stale
         if n % 10 == 0:
             self._update_text(st)
+            self.inspector.update()
         if n % 4 == 0:
             self._update_history()
 

@@ -18,7 +18,7 @@ when it is called, so a silent link turns "lost" on time without any message arr
 Read-only by construction
 -------------------------
 Every outgoing message goes through `MavlinkLink.send`, which accepts only HEARTBEAT,
-REQUEST_DATA_STREAM and COMMAND_LONG / COMMAND_INT carrying MAV_CMD_SET_MESSAGE_INTERVAL or
+REQUEST_DATA_STREAM, PARAM_REQUEST_LIST (sent only when a user asks for the parameters) and COMMAND_LONG / COMMAND_INT carrying MAV_CMD_SET_MESSAGE_INTERVAL or
 MAV_CMD_REQUEST_MESSAGE (`check_outgoing`), and raises `ReadOnlyError` for anything else; the
 I/O thread checks again just before writing. Nothing here arms, moves, sets a mode or a parameter.
 
@@ -69,6 +69,7 @@ from stviz.mavlink.frames import (
     quat_from_euler_zyx,
     quat_ned_frd_to_enu_flu,
 )
+from stviz.mavlink.inspect import MessageLog, ParameterTable
 
 # pymavlink picks MAVLink 1 or 2 when it is first imported: ask for 2 before that happens.
 os.environ.setdefault("MAVLINK20", "1")
@@ -144,7 +145,7 @@ _STREAM_OF = {
 _MAV_CMD_SET_MESSAGE_INTERVAL = 511
 _MAV_CMD_REQUEST_MESSAGE = 512
 _ALLOWED_COMMANDS = frozenset({_MAV_CMD_SET_MESSAGE_INTERVAL, _MAV_CMD_REQUEST_MESSAGE})
-_ALLOWED_PLAIN = frozenset({"HEARTBEAT", "REQUEST_DATA_STREAM"})
+_ALLOWED_PLAIN = frozenset({"HEARTBEAT", "REQUEST_DATA_STREAM", "PARAM_REQUEST_LIST"})
 _SCHEMES = ("udpin", "udpout", "udp", "tcpin", "tcp", "serial")
 _UINT16_MAX = 65535
 
@@ -285,7 +286,8 @@ def _parse_serial(raw: str, text: str, baud: int | None) -> LinkSpec:
 
 # --- the read-only gate ---------------------------------------------------------------------------
 def check_outgoing(msg: Any) -> None:
-    """Raise ReadOnlyError unless ``msg`` is a HEARTBEAT, a REQUEST_DATA_STREAM or a COMMAND_LONG /
+    """Raise ReadOnlyError unless ``msg`` is a HEARTBEAT, a REQUEST_DATA_STREAM, a PARAM_REQUEST_LIST
+    (a read: the vehicle answers with PARAM_VALUE) or a COMMAND_LONG /
     COMMAND_INT whose command is MAV_CMD_SET_MESSAGE_INTERVAL or MAV_CMD_REQUEST_MESSAGE."""
     try:
         mtype = msg.get_type()
@@ -304,7 +306,7 @@ def check_outgoing(msg: Any) -> None:
         )
     raise ReadOnlyError(
         f"refusing to send {mtype}: the link is read-only "
-        "(only HEARTBEAT, REQUEST_DATA_STREAM and telemetry-rate commands)"
+        "(only HEARTBEAT, REQUEST_DATA_STREAM, PARAM_REQUEST_LIST and telemetry-rate commands)"
     )
 
 
@@ -444,6 +446,8 @@ class _System:
     reboots: int = 0
     was_lost: bool = False
     history: deque[tuple] = field(default_factory=lambda: deque(maxlen=HISTORY_LEN))
+    recent: MessageLog = field(default_factory=MessageLog)  # for the inspector
+    params: ParameterTable = field(default_factory=ParameterTable)
 
     def label(self) -> str:
         if self.mav_type is None:
@@ -683,6 +687,34 @@ class MavlinkLink:
         allows it."""
         check_outgoing(msg)
         self._outbox.append(msg)
+
+    def request_parameters(self) -> None:
+        """Ask the selected vehicle for its parameter list (PARAM_REQUEST_LIST; answers are read
+        only: `parameters`). LinkError if no vehicle is selected yet."""
+        with self._lock:
+            v = self._systems.get(self._selected) if self._selected is not None else None
+            if v is None or not v.is_vehicle:
+                raise LinkError(f"{self.spec.url}: no vehicle yet to ask for parameters")
+            target = (v.sysid, v.compid or 1)
+        self.send(_mav().MAVLink_param_request_list_message(*target))
+
+    def parameters(self) -> tuple[dict[str, float], int | None]:
+        """The selected vehicle's parameters heard so far, and the count it announced."""
+        with self._lock:
+            v = self._systems.get(self._selected) if self._selected is not None else None
+            return ({}, None) if v is None else (dict(v.params.values), v.params.count)
+
+    def message_series(self, mtype: str, field_name: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(arrival time s Unix, value) of ``mtype.field_name`` of the selected system, recent first kept."""
+        with self._lock:
+            v = self._systems.get(self._selected) if self._selected is not None else None
+            return (np.empty(0), np.empty(0)) if v is None else v.recent.series(mtype, field_name)
+
+    def message_fields(self, mtype: str) -> list[str]:
+        """The numeric fields of the selected system's latest ``mtype`` message."""
+        with self._lock:
+            v = self._systems.get(self._selected) if self._selected is not None else None
+            return [] if v is None else v.recent.fields(mtype)
 
     def select_system(self, sysid: int) -> None:
         """Follow another system id (one seen on this link); its streams are requested again."""
@@ -1117,6 +1149,9 @@ class MavlinkLink:
             dq.append(t_mono)
             while dq and t_mono - dq[0] > RATE_WINDOW_S:
                 dq.popleft()
+            v.recent.add(t_unix, msg)
+            if mtype == "PARAM_VALUE":
+                v.params.add(msg)
             handler = _HANDLERS.get(mtype)
             if handler is not None:
                 handler(self, v, msg, t_unix, t_mono)
