@@ -22,6 +22,7 @@ WINDOW_S = 30.0
 NONE = "(none)"
 RATE_ROWS = 40
 PARAM_ROWS = 60
+TABLE_EVERY = 5  # the type table and the parameters are redrawn every 5th update (it is long)
 
 
 class LinkSource:
@@ -90,6 +91,7 @@ class InspectorPanel:
         self.gui, self.source, self._notify = gui, source, notify
         self._types: tuple[str, ...] = ()
         self._params_shown: tuple[int, str] = (-1, "")
+        self._calls = 0
         with gui.add_folder("MAVLink inspector", expand_by_default=False):
             self.rates_md = gui.add_markdown("_no messages yet_")
             self.type_dd = gui.add_dropdown("Message", [NONE], hint="message type to inspect")
@@ -131,6 +133,19 @@ class InspectorPanel:
         return None if NONE in (mtype, f) else (mtype, f)
 
     def update(self, t_now: float | None = None) -> None:
+        self._calls += 1
+        if self._calls % TABLE_EVERY == 1 or TABLE_EVERY == 1:
+            self._update_table()
+        sel = self.selection
+        if sel is not None:
+            t, v = self.source.series(*sel, t_now)
+            if len(t) >= 2:
+                self.plot.data = (t, v)
+            last = f"{v[-1]:.6g}" if len(v) else "–"
+            when = "" if t_now is None else f" at t ≤ {t_now:.1f} s"
+            _set(self.value_md, f"`{sel[0]}.{sel[1]}` = **{last}**{when} ({len(t)} samples in view)")
+
+    def _update_table(self) -> None:
         rows = sorted(self.source.rates(), key=lambda r: (-(r[2] or 0.0), r[0]))
         types = tuple(sorted(r[0] for r in rows if not r[0].startswith("UNKNOWN_")))
         if types != self._types:
@@ -147,14 +162,6 @@ class InspectorPanel:
             + "\n".join(lines)
             + more,
         )
-        sel = self.selection
-        if sel is not None:
-            t, v = self.source.series(*sel, t_now)
-            if len(t) >= 2:
-                self.plot.data = (t, v)
-            last = f"{v[-1]:.6g}" if len(v) else "–"
-            when = "" if t_now is None else f" at t ≤ {t_now:.1f} s"
-            _set(self.value_md, f"`{sel[0]}.{sel[1]}` = **{last}**{when} ({len(t)} samples in view)")
         self._update_params()
 
     def _update_params(self) -> None:

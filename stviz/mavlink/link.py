@@ -22,6 +22,14 @@ REQUEST_DATA_STREAM, PARAM_REQUEST_LIST (sent only when a user asks for the para
 MAV_CMD_REQUEST_MESSAGE (`check_outgoing`), and raises `ReadOnlyError` for anything else; the
 I/O thread checks again just before writing. Nothing here arms, moves, sets a mode or a parameter.
 
+Parts
+-----
+``stviz.mavlink.connection`` parses connection strings (`parse_url`, `LinkSpec`, `LinkError`);
+``stviz.mavlink.gate`` is the read-only gate (`check_outgoing`, `ReadOnlyError`);
+``stviz.mavlink.state`` holds the snapshots (`VehicleState`, `PoseHistory`) and what is kept per
+system; ``stviz.mavlink.inspect`` the inspector's recent messages and parameters. This module is
+the I/O thread and re-exports the public names of the others.
+
 Why one thread
 --------------
 pymavlink's UDP server connection keeps a set of peer addresses that ``recv`` adds to and
@@ -46,21 +54,18 @@ import contextlib
 import csv
 import math
 import os
-import re
 import select
 import socket
 import struct
 import threading
 import time
 from collections import Counter, deque
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from stviz.errors import UserError
 from stviz.mavlink.frames import (
     euler_ned_to_enu,
     euler_zyx_from_quat,
@@ -69,7 +74,6 @@ from stviz.mavlink.frames import (
     quat_from_euler_zyx,
     quat_ned_frd_to_enu_flu,
 )
-from stviz.mavlink.inspect import MessageLog, ParameterTable
 
 # pymavlink picks MAVLink 1 or 2 when it is first imported: ask for 2 before that happens.
 os.environ.setdefault("MAVLINK20", "1")
@@ -90,12 +94,6 @@ __all__ = [
     "check_outgoing",
     "parse_url",
 ]
-
-DEFAULT_URL = "udpin:127.0.0.1:14550"
-"""Where a ground station listens by default (PX4 and ArduPilot SITL send their GCS link here)."""
-
-DEFAULT_BAUD = 57600
-"""Telemetry radios (SiK) run at 57600; a Pixhawk's USB port ignores the baud (115200 is usual)."""
 
 DEFAULT_RATES_HZ: dict[str, float] = {
     "ATTITUDE": 50.0,
@@ -129,7 +127,6 @@ RATE_WINDOW_S = 2.0
 FLUSH_PERIOD_S = 1.0
 REOPEN_PERIOD_S = 2.0
 REBOOT_STEP_S = 1.0
-HISTORY_LEN = 36000  # pose samples kept per system (30 min at 20 Hz)
 
 # REQUEST_DATA_STREAM groups that carry each message (ArduPilot's mapping)
 _STREAM_OF = {
@@ -142,360 +139,32 @@ _STREAM_OF = {
     "BATTERY_STATUS": 12,  # MAV_DATA_STREAM_EXTRA3
 }
 
-_MAV_CMD_SET_MESSAGE_INTERVAL = 511
-_MAV_CMD_REQUEST_MESSAGE = 512
-_ALLOWED_COMMANDS = frozenset({_MAV_CMD_SET_MESSAGE_INTERVAL, _MAV_CMD_REQUEST_MESSAGE})
-_ALLOWED_PLAIN = frozenset({"HEARTBEAT", "REQUEST_DATA_STREAM", "PARAM_REQUEST_LIST"})
-_SCHEMES = ("udpin", "udpout", "udp", "tcpin", "tcp", "serial")
-_UINT16_MAX = 65535
-
-
-class LinkError(UserError):
-    """A link that cannot be opened or a bad connection string; one line naming the URL or device."""
-
-
-class ReadOnlyError(RuntimeError):
-    """An attempt to send something other than a heartbeat or a telemetry-rate request."""
-
-
-# --- connection strings ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class LinkSpec:
-    """A parsed connection string.
-
-    ``kind`` is "udpin" (listen), "udpout" (send to), "tcp" (connect to), "tcpin" (listen) or
-    "serial"; network kinds have ``host`` and ``port``, serial ones ``device`` and ``baud``.
-    """
-
-    kind: str
-    url: str
-    host: str | None = None
-    port: int | None = None
-    device: str | None = None
-    baud: int | None = None
-
-    @property
-    def pymavlink_device(self) -> str:
-        """The string handed to ``mavutil.mavlink_connection``."""
-        if self.kind == "serial":
-            return str(self.device)
-        return f"{self.kind}:{self.host}:{self.port}"
-
-    def describe(self) -> str:
-        if self.kind == "serial":
-            return f"serial {self.device} at {self.baud} baud"
-        return f"{self.kind}:{self.host}:{self.port}"
-
-
-_SERIAL_RE = re.compile(r"^(/[^\s,:]+|(?:\\\\\.\\)?COM\d+)(?:[,:](.*))?$", re.IGNORECASE)
-_HOST_RE = re.compile(r"^[A-Za-z0-9._-]+$")
-
-
-def _bad(url: str, why: str) -> LinkError:
-    return LinkError(f"bad link {url!r}: {why}")
-
-
-def _parse_port(url: str, text: str) -> int:
-    if not text.isdigit():
-        raise _bad(url, f"port {text!r} is not a number")
-    port = int(text)
-    if not 1 <= port <= 65535:
-        raise _bad(url, f"port {port} out of range 1..65535")
-    return port
-
-
-def _parse_baud(url: str, value: Any) -> int:
-    try:
-        baud = int(str(value).strip())
-    except ValueError:
-        raise _bad(url, f"baud {value!r} is not a number") from None
-    if not 50 <= baud <= 12_000_000:
-        raise _bad(url, f"baud {baud} out of range 50..12000000")
-    return baud
-
-
-def parse_url(url: str | None = None, baud: int | None = None) -> LinkSpec:
-    """Parse a pymavlink / MAVProxy connection string into a `LinkSpec`; LinkError if it is bad.
-
-    ``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT`` (send to), ``udp:HOST:PORT`` (= udpin),
-    ``tcp:HOST:PORT`` (connect to), ``tcpin:HOST:PORT`` (listen), or a serial device
-    (``/dev/ttyACM0``, ``/dev/ttyUSB0``, ``COM3``; a ``,BAUD`` or ``:BAUD`` suffix is accepted, the
-    ``baud`` argument wins, default 57600). MAVSDK's ``udpin://HOST:PORT`` spelling is accepted
-    too. None or "" means `DEFAULT_URL`.
-    """
-    raw = DEFAULT_URL if url is None or not str(url).strip() else str(url).strip()
-    text = raw
-    if "\n" in text or "\r" in text:
-        raise _bad(raw.splitlines()[0], "contains a line break")
-    scheme, sep, rest = text.partition(":")
-    scheme_l = scheme.lower()
-    if sep and scheme_l in _SCHEMES:
-        if rest.startswith("//"):
-            rest = rest[2:]
-        if scheme_l == "serial":
-            return _parse_serial(raw, rest, baud)
-        kind = "udpin" if scheme_l == "udp" else scheme_l
-        host, sep2, port_text = rest.rpartition(":")
-        if not sep2:
-            raise _bad(raw, f"expected {kind}:HOST:PORT")
-        if not host:
-            raise _bad(raw, "missing host (e.g. 127.0.0.1)")
-        if not _HOST_RE.match(host):
-            raise _bad(raw, f"host {host!r} is not a host name or IPv4 address")
-        port = _parse_port(raw, port_text)
-        if kind in ("udpout", "tcp") and host == "0.0.0.0":
-            raise _bad(raw, f"{kind} needs a destination host, not 0.0.0.0")
-        return LinkSpec(kind=kind, url=raw, host=host, port=port)
-    if _looks_serial(text):
-        return _parse_serial(raw, text, baud)
-    if sep and _HOST_RE.match(scheme) and rest.isdigit():  # MAVProxy's bare HOST:PORT is UDP in
-        port = _parse_port(raw, rest)
-        return LinkSpec(kind="udpin", url=raw, host=scheme, port=port)
-    if text.lower().endswith((".tlog", ".bin", ".ulg")):
-        raise _bad(raw, "this is a flight log, not a live link (replay it instead)")
-    if sep and scheme and not scheme.startswith("/"):
-        raise _bad(
-            raw,
-            f"unknown scheme {scheme + ':'!r} (expected udpin:, udpout:, udp:, tcp:, tcpin: "
-            "or a serial device such as /dev/ttyACM0 or COM3)",
-        )
-    raise _bad(
-        raw,
-        "not a connection string (expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-        "tcpin:HOST:PORT or a serial device such as /dev/ttyACM0 or COM3)",
-    )
-
-
-def _looks_serial(text: str) -> bool:
-    return _SERIAL_RE.match(text) is not None
-
-
-def _parse_serial(raw: str, text: str, baud: int | None) -> LinkSpec:
-    m = _SERIAL_RE.match(text)
-    if m is None:
-        raise _bad(raw, f"{text!r} is not a serial device (e.g. /dev/ttyACM0 or COM3)")
-    device, suffix = m.group(1), m.group(2)
-    if baud is not None:
-        b = _parse_baud(raw, baud)
-    elif suffix is not None:
-        b = _parse_baud(raw, suffix)
-    else:
-        b = DEFAULT_BAUD
-    return LinkSpec(kind="serial", url=raw, device=device, baud=b)
-
-
-# --- the read-only gate ---------------------------------------------------------------------------
-def check_outgoing(msg: Any) -> None:
-    """Raise ReadOnlyError unless ``msg`` is a HEARTBEAT, a REQUEST_DATA_STREAM, a PARAM_REQUEST_LIST
-    (a read: the vehicle answers with PARAM_VALUE) or a COMMAND_LONG /
-    COMMAND_INT whose command is MAV_CMD_SET_MESSAGE_INTERVAL or MAV_CMD_REQUEST_MESSAGE."""
-    try:
-        mtype = msg.get_type()
-    except AttributeError:
-        raise ReadOnlyError(f"refusing to send {type(msg).__name__}: not a MAVLink message") from None
-    if mtype in _ALLOWED_PLAIN:
-        return
-    if mtype in ("COMMAND_LONG", "COMMAND_INT"):
-        command = int(getattr(msg, "command", -1))
-        if command in _ALLOWED_COMMANDS:
-            return
-        name = _enum_name("MAV_CMD", command, "MAV_CMD_")
-        raise ReadOnlyError(
-            f"refusing to send {mtype} {name} ({command}): the link is read-only "
-            "(only SET_MESSAGE_INTERVAL and REQUEST_MESSAGE commands)"
-        )
-    raise ReadOnlyError(
-        f"refusing to send {mtype}: the link is read-only "
-        "(only HEARTBEAT, REQUEST_DATA_STREAM, PARAM_REQUEST_LIST and telemetry-rate commands)"
-    )
-
-
-def _mav() -> Any:
-    """The current pymavlink dialect module (set_dialect can swap it)."""
-    return mavutil.mavlink
-
-
-def _enum_name(enum: str, value: int, prefix: str = "") -> str:
-    entry = _mav().enums.get(enum, {}).get(int(value))
-    if entry is None:
-        return str(value)
-    name = entry.name
-    return name[len(prefix) :] if prefix and name.startswith(prefix) else name
-
-
-def _ensure_mavlink2() -> None:
-    """pymavlink imported elsewhere without MAVLINK20 speaks MAVLink 1: switch to 2 (as pymavlink
-    itself does when it first hears a MAVLink 2 frame)."""
-    if getattr(_mav(), "WIRE_PROTOCOL_VERSION", "2.0") != "2.0":
-        os.environ["MAVLINK20"] = "1"
-        mavutil.set_dialect(mavutil.current_dialect)
-
-
-# --- snapshots ------------------------------------------------------------------------------------
-Vec3 = tuple[float, float, float]
-Quat = tuple[float, float, float, float]
-
-
-@dataclass(frozen=True)
-class VehicleState:
-    """A snapshot of the link and of the selected vehicle. SI units; None = not known yet.
-
-    Times ``*_time_unix`` are this computer's clock (s since 1970) when the message arrived;
-    ``*_time_vehicle`` the vehicle's stitched boot time (s). Ages are computed at snapshot time.
-    """
-
-    link_state: str  # "waiting" (no vehicle heartbeat yet), "ok", "lost"
-    url: str
-    stale: bool  # the link is lost: the pose below is the last one received
-    heartbeat_age_s: float | None
-    last_message_age_s: float | None
-    system_id: int | None
-    component_id: int | None
-    seen_systems: dict[int, str]
-    message_rates_hz: dict[str, float]
-    message_counts: dict[str, int]
-    bad_packets: int
-    unknown_packets: int
-    sent_counts: dict[str, int]
-    stream_requests: dict[str, str]
-    armed: bool | None
-    flight_mode: str | None
-    autopilot: str | None
-    vehicle_type: str | None
-    system_status: str | None
-    battery_voltage_v: float | None
-    battery_remaining_pct: float | None
-    gps_fix_type: int | None
-    gps_fix: str | None
-    gps_satellites: int | None
-    position_enu: Vec3 | None
-    velocity_enu: Vec3 | None
-    position_source: str | None
-    position_time_unix: float | None
-    position_time_vehicle: float | None
-    quat_enu_flu: Quat | None
-    euler_enu: Vec3 | None  # roll, pitch, yaw (rad), ZYX in ENU / FLU
-    attitude_time_unix: float | None
-    attitude_time_vehicle: float | None
-    global_position: Vec3 | None  # lat deg, lon deg, alt m AMSL (GLOBAL_POSITION_INT)
-    global_origin: Vec3 | None  # the first fix that GLOBAL_POSITION_INT positions are local to
-    time_boot_s: float | None  # the vehicle's time since boot, as last reported
-    vehicle_time_s: float | None  # the same, stitched across reboots
-    reboots: int
-    last_error: str | None = None
-
-
-@dataclass(frozen=True)
-class PoseHistory:
-    """Pose samples of one system (one per position message), oldest first."""
-
-    t_unix: NDArray[np.float64]  # (n,)
-    t_vehicle: NDArray[np.float64]  # (n,)
-    pos_enu: NDArray[np.float64]  # (n, 3)
-    quat_enu_flu: NDArray[np.float64]  # (n, 4), NaN before the first attitude message
-    armed: NDArray[np.bool_]  # (n,)
-
-    def __len__(self) -> int:
-        return len(self.t_unix)
-
-
-_NAN4 = (math.nan, math.nan, math.nan, math.nan)
-_NAN3 = (math.nan, math.nan, math.nan)
-
-
-@dataclass
-class _System:
-    """Everything heard from one system id (mutated only by the I/O thread, under the lock)."""
-
-    sysid: int
-    first_mono: float
-    last_mono: float = 0.0
-    compid: int | None = None  # component of its vehicle heartbeat
-    hb_mono: float | None = None  # last vehicle heartbeat
-    is_vehicle: bool = False
-    is_gcs: bool = False
-    mav_type: int | None = None
-    autopilot: int | None = None
-    base_mode: int = 0
-    system_status: int | None = None
-    armed: bool | None = None
-    mode: str | None = None
-    counts: Counter[str] = field(default_factory=Counter)
-    arrivals: dict[str, deque[float]] = field(default_factory=dict)
-    battery_v: float | None = None
-    battery_pct: float | None = None
-    battery_from_status: bool = False
-    gps_fix: int | None = None
-    gps_sats: int | None = None
-    pos: Vec3 | None = None
-    vel: Vec3 | None = None
-    pos_src: str | None = None
-    pos_unix: float | None = None
-    pos_vehicle: float | None = None
-    has_lpn: bool = False
-    quat: Quat | None = None
-    euler: Vec3 | None = None
-    att_unix: float | None = None
-    att_vehicle: float | None = None
-    has_attq: bool = False
-    global_pos: Vec3 | None = None
-    origin: Vec3 | None = None
-    boot_last: float | None = None  # latest time_boot (s), the reference for reboot detection
-    boot_raw: float | None = None  # last reported time_boot (s)
-    boot_offset: float = 0.0
-    reboots: int = 0
-    was_lost: bool = False
-    history: deque[tuple] = field(default_factory=lambda: deque(maxlen=HISTORY_LEN))
-    recent: MessageLog = field(default_factory=MessageLog)  # for the inspector
-    params: ParameterTable = field(default_factory=ParameterTable)
-
-    def label(self) -> str:
-        if self.mav_type is None:
-            return "no heartbeat"
-        kind = _enum_name("MAV_TYPE", self.mav_type, "MAV_TYPE_")
-        if self.is_gcs or not self.is_vehicle:
-            return kind
-        return f"{kind} ({_enum_name('MAV_AUTOPILOT', self.autopilot or 0, 'MAV_AUTOPILOT_')})"
-
-
-def _is_vehicle_heartbeat(msg: Any) -> bool:
-    """Not a ground station, gimbal, ADS-B receiver, companion computer or invalid autopilot."""
-    m = _mav()
-    if msg.get_srcComponent() == m.MAV_COMP_ID_GIMBAL:
-        return False
-    not_vehicle = {
-        m.MAV_TYPE_GCS,
-        m.MAV_TYPE_GIMBAL,
-        m.MAV_TYPE_ADSB,
-        m.MAV_TYPE_ONBOARD_CONTROLLER,
-        getattr(m, "MAV_TYPE_CAMERA", -1),
-        getattr(m, "MAV_TYPE_ANTENNA_TRACKER", -1),
-    }
-    return msg.type not in not_vehicle and msg.autopilot != m.MAV_AUTOPILOT_INVALID
-
-
-def _mode_name(msg: Any) -> str:
-    """Human flight-mode name: pymavlink's PX4 / ArduPilot mapping, else the base-mode flags."""
-    m = _mav()
-    name = mavutil.mode_string_v10(msg)
-    if msg.autopilot in (m.MAV_AUTOPILOT_PX4, m.MAV_AUTOPILOT_ARDUPILOTMEGA) or not name.startswith("Mode("):
-        return name
-    flags = msg.base_mode
-    for flag, label in (
-        (m.MAV_MODE_FLAG_AUTO_ENABLED, "AUTO"),
-        (m.MAV_MODE_FLAG_GUIDED_ENABLED, "GUIDED"),
-        (m.MAV_MODE_FLAG_STABILIZE_ENABLED, "STABILIZE"),
-        (m.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED, "MANUAL"),
-        (m.MAV_MODE_FLAG_TEST_ENABLED, "TEST"),
-    ):
-        if flags & flag:
-            return label
-    return name
-
-
-def _one_line(e: BaseException) -> str:
-    text = (getattr(e, "strerror", None) or str(e) or type(e).__name__).strip()
-    return text.splitlines()[0][:200] if text else type(e).__name__
+from stviz.mavlink.connection import (  # noqa: E402
+    _UINT16_MAX,
+    DEFAULT_BAUD,
+    DEFAULT_URL,
+    LinkError,
+    LinkSpec,
+    parse_url,
+)
+from stviz.mavlink.gate import (  # noqa: E402
+    _MAV_CMD_SET_MESSAGE_INTERVAL,
+    ReadOnlyError,
+    _ensure_mavlink2,
+    _enum_name,
+    _mav,
+    check_outgoing,
+)
+from stviz.mavlink.state import (  # noqa: E402
+    _NAN3,
+    _NAN4,
+    PoseHistory,
+    VehicleState,
+    _is_vehicle_heartbeat,
+    _mode_name,
+    _one_line,
+    _System,
+)
 
 
 # --- the link -------------------------------------------------------------------------------------
