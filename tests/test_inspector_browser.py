@@ -7,6 +7,7 @@ import json
 import re
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -65,7 +66,9 @@ def test_inspector_plots_a_live_field_and_asks_parameters_only_when_told(tmp_pat
             )
             assert abs(shown_value(page, "ATTITUDE.roll") or 0.0) <= 0.2 + 1e-6
             t, v = insp.plot.data
-            assert len(t) > 20 and np.ptp(v) > 0.01 and t[-1] <= 0.5  # seconds before now
+            src = insp.source
+            assert len(t) > 20 and np.ptp(v) > 0.01  # seconds since the mirror started, the last 30
+            assert 0 <= t[0] and t[-1] - t[0] <= 30.0 + 1e-6 and t[-1] <= time.time() - src.t0
             # the rate table lists what the vehicle sends, at about its rate (50 Hz)
             rates = dict((k, hz) for k, _, hz in insp.source.rates())
             assert 30 < rates["ATTITUDE"] < 70

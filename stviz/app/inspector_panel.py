@@ -26,12 +26,13 @@ TABLE_EVERY = 5  # the type table and the parameters are redrawn every 5th updat
 
 
 class LinkSource:
-    """The live link's messages (of the selected system): t = s relative to now."""
+    """The live link's messages (of the selected system): t = s since the mirror started."""
 
     live = True
 
     def __init__(self, link: Any) -> None:
         self.link = link
+        self.t0 = time.time()
 
     def rates(self) -> list[tuple[str, int, float | None]]:
         st = self.link.state()
@@ -44,7 +45,7 @@ class LinkSource:
         t, v = self.link.message_series(mtype, field)
         now = time.time()
         keep = t >= now - WINDOW_S
-        return t[keep] - now, v[keep]
+        return t[keep] - self.t0, v[keep]
 
     def parameters(self) -> tuple[dict[str, float], int | None]:
         return self.link.parameters()
@@ -98,7 +99,7 @@ class InspectorPanel:
             self.field_dd = gui.add_dropdown("Field", [NONE], hint="numeric field to plot")
             self.value_md = gui.add_markdown("_pick a message and a field_")
             z = np.zeros(2)
-            where = "s (0 = now)" if source.live else "log time (s)"
+            where = "s since the mirror started" if source.live else "log time (s)"
             self.plot = gui.add_uplot(
                 (z, z),
                 (uplot.Series(label=where), uplot.Series(label="value", stroke="#1f77b4", width=1.5)),
