@@ -94,35 +94,33 @@ def reaching_bound(g1: float, g2: float, l2: float, s0: float, x2_0: float) -> f
     """Moreno–Osorio's Lyapunov bound (s) on the time to reach s = 0 from s0 (m/s^3), x2_0 = w0 + d0 (m/s^4).
 
     See the module docstring; None when no quadratic P certifies reaching for these gains and l2.
-    P and eps: the best of a grid, refined by Nelder-Mead.
+    P and eps: the best of a grid, then of finer grids around it (numpy alone: no scipy.optimize to import).
     """
-    from scipy.optimize import minimize
-
     if not (g1 > 0 and g2 > 0 and l2 >= 0):
         return None
     z1 = math.copysign(math.sqrt(abs(s0)), s0)
     if z1 == 0.0 and x2_0 == 0.0:
         return 0.0  # at the origin already
     scale = max(g1, math.sqrt(g2), 1.0)
-    grid = np.meshgrid(
-        np.linspace(-3.0 * scale, 0.0, 61),
-        np.linspace(-6.0, 2.0 * math.log(scale) + 4.0, 41),
-        np.linspace(-10.0, 6.0, 33),
-        indexing="ij",
-    )
-    values = _bounds(*grid, g1, g2, l2, z1, x2_0)
-    i = np.unravel_index(int(np.argmin(values)), values.shape)
-    if not np.isfinite(values[i]):
-        return None
-
-    def cost(v: NDArray[np.float64]) -> float:
-        b = float(_bounds(v[0], min(v[1], 50.0), float(np.clip(v[2], -30.0, 30.0)), g1, g2, l2, z1, x2_0))
-        return math.log(b) if math.isfinite(b) else 1e3
-
-    res = minimize(
-        cost, np.array([g[i] for g in grid]), method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6}
-    )
-    return float(min(math.exp(res.fun), values[i]))
+    axes = [
+        np.linspace(-3.0 * scale, 0.0, 61),  # p3
+        np.linspace(-6.0, 2.0 * math.log(scale) + 4.0, 41),  # a: p1 = p3^2 + e^a
+        np.linspace(-10.0, 6.0, 33),  # log eps
+    ]
+    best = math.inf
+    for _ in range(6):
+        grid = np.meshgrid(*axes, indexing="ij")
+        values = _bounds(*grid, g1, g2, l2, z1, x2_0)
+        i = np.unravel_index(int(np.argmin(values)), values.shape)
+        if not np.isfinite(values[i]):
+            return None
+        best = min(best, float(values[i]))
+        # zoom: the next grid spans two cells of this one on each side of the best point
+        axes = [
+            np.linspace(g[i] - 2 * (ax[1] - ax[0]), g[i] + 2 * (ax[1] - ax[0]), 21)
+            for g, ax in zip(grid, axes, strict=True)
+        ]
+    return best
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,10 +28,46 @@ class RunResult:
     metrics: dict[str, AxisMetrics]
     #: the gain conditions of the preset (``stviz.conditions.as_json``), l2 also estimated from a flight
     analysis: dict[str, Any] | None = None
-    #: amplitude, frequency, power and total variation per axis (``stviz.chattering.as_json``)
-    chattering: dict[str, Any] | None = None
-    #: reaching time and its bound, the estimator's error per axis (``stviz.diagnostics``)
-    diagnostics: dict[str, Any] | None = None
+    #: where the metrics' window starts (s): the chattering numbers and the estimator's error use it too
+    metrics_from: float = 0.0
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def chattering(self) -> dict[str, Any]:
+        """Amplitude, frequency, power and total variation per axis (``stviz.chattering.as_json``).
+
+        Computed when first asked for (``summary()``, the figures): it imports scipy.signal, which a
+        run that writes no summary need not pay for.
+        """
+        if "chattering" not in self._cache:
+            from stviz import chattering
+
+            self._cache["chattering"] = chattering.as_json(
+                chattering.trace_chattering(self.sim.trace, self.metrics_from)
+            )
+        return dict(self._cache["chattering"])
+
+    @property
+    def diagnostics(self) -> dict[str, Any] | None:
+        """Reaching time and its bound, the estimator's error per axis (``stviz.diagnostics``); None
+        without the gain analysis (its l2 sets the bound). Computed when first asked for."""
+        if self.analysis is None:
+            return None
+        if "diagnostics" not in self._cache:
+            from stviz.diagnostics import axis_diagnostics
+
+            self._cache["diagnostics"] = {
+                axis: axis_diagnostics(
+                    self.sim.trace,
+                    self.sim.start,
+                    axis,
+                    self.controller,
+                    self.analysis[axis]["l2"],
+                    self.metrics_from,
+                ).as_dict()
+                for axis in ("x", "y")
+            }
+        return dict(self._cache["diagnostics"])
 
     def summary(self) -> dict[str, Any]:
         """The ``summary.json`` object of one run."""
@@ -50,10 +86,10 @@ class RunResult:
         out["metrics"] = {axis: m.as_dict() for axis, m in self.metrics.items()}
         if self.analysis is not None:
             out["analysis"] = self.analysis
-        if self.chattering is not None:
-            out["chattering"] = self.chattering
-        if self.diagnostics is not None:
-            out["diagnostics"] = self.diagnostics
+        out["chattering"] = self.chattering
+        diagnostics = self.diagnostics
+        if diagnostics is not None:
+            out["diagnostics"] = diagnostics
         return out
 
 
@@ -72,12 +108,9 @@ def run_one(
     preset: Preset, controller: str, metrics_from: float = 0.0, sim: Simulation | None = None
 ) -> RunResult:
     """Run ``controller`` on ``preset`` to the end (or divergence)."""
-    from stviz import chattering
-
     sim = sim or Simulation(preset, controller)
     sim.run()
-    chatter = chattering.as_json(chattering.trace_chattering(sim.trace, metrics_from))
-    return RunResult(controller, sim, compute_metrics(sim, metrics_from), chattering=chatter)
+    return RunResult(controller, sim, compute_metrics(sim, metrics_from), metrics_from=metrics_from)
 
 
 def run_many(
@@ -97,20 +130,7 @@ def run_many(
         report = as_json(preset_report(preset, _st_flight(results), metrics_from))
         for r in results:
             r.analysis = report
-            r.diagnostics = diagnostics_json(r, report, metrics_from)
     return results
-
-
-def diagnostics_json(r: RunResult, report: dict[str, Any], metrics_from: float) -> dict[str, Any]:
-    """``stviz.diagnostics.axis_diagnostics`` of both axes, the bound for the preset's and the flown l2."""
-    from stviz.diagnostics import axis_diagnostics
-
-    return {
-        axis: axis_diagnostics(
-            r.sim.trace, r.sim.start, axis, r.controller, report[axis]["l2"], metrics_from
-        ).as_dict()
-        for axis in ("x", "y")
-    }
 
 
 def _st_flight(results: list[RunResult]) -> Any:
