@@ -5,7 +5,8 @@ sliding order: O(T^2) for super-twisting (second order, s and s' both held), O(T
 first-order law with sign(s). :func:`accuracy` flies each controller at periods spread
 geometrically and fits the slope of log(late RMS of s) against log T.
 
-Every flight is the compiled loop (``stviz.kernel.run_preset``) on the preset with only
+Every flight is the compiled loop (``stviz.kernel.run_preset``; a plug-in controller
+``stviz.sim.Simulation``) on the preset with only
 ``sim.control_period`` and ``sim.dt`` changed: the plant step is at most T/10 and at most the
 preset's dt, so the figure measures the sampling of the control, not the integrator. All
 controllers at one T fly one disturbance realisation.
@@ -136,9 +137,12 @@ def accuracy(
 ) -> list[Curve]:
     """Fly every controller at every period (compiled loop); one Curve per controller.
 
-    A flight that diverges before its end has no late RMS (NaN) and is left out of the fit.
+    A flight that diverges before its end has no late RMS (NaN) and is left out of the fit. A
+    plug-in controller (no compiled law) flies through ``stviz.sim.Simulation`` instead.
     """
+    from stviz.control import is_plugin
     from stviz.kernel import run_preset
+    from stviz.sim import Simulation
 
     t_f = float(getattr(preset.build_reference(), "t_end", math.inf))
     rms = np.full((2, len(controllers), len(periods)), np.nan)
@@ -146,8 +150,13 @@ def accuracy(
         p = at_period(preset, float(period))
         series = p.build_disturbances()
         for i, name in enumerate(controllers):
-            run = run_preset(p, name, series)
-            if run.div_code == 0:
+            if is_plugin(name):
+                sim = Simulation(p, name, series=series)
+                flew, run = sim.run() != "diverged", sim.trace
+            else:
+                kr = run_preset(p, name, series)
+                flew, run = kr.div_code == 0, kr
+            if flew:
                 t, sx, sy = run["t"], run["s_x"], run["s_y"]
                 rms[0, i, j] = late_s_rms(t, sx, sy, metrics_from, (t_f, t_f + KICK_S))
                 rms[1, i, j] = late_s_rms(t, sx, sy, metrics_from)
@@ -203,6 +212,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the late window: RMS of s from this time on (default: 20)")  # fmt: skip
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a preset field, as stviz run --set (repeatable)")  # fmt: skip
+    from stviz import plugins
+
+    plugins.add_argument(parser)
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
     parser.add_argument("--out", type=Path, metavar="DIR", help="write accuracy.png and accuracy.json here")
 

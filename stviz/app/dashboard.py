@@ -788,7 +788,7 @@ class Dashboard:
             if n % 10 == 0:
                 self._update_text(snap)
                 self._clear_stale_notice()
-        if n % 10 == 5:  # 2 Hz, outside the atomic block: it filters whole traces
+        if n % 20 == 5:  # 1 Hz, outside the atomic block: it filters whole traces
             self.diagnostics_panel.render()
         if self.vehicle_panel is not None:
             self.vehicle_panel.render(n)

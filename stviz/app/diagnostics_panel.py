@@ -4,7 +4,7 @@ Phase portraits (s, s') per axis, the super-twisting integral w against the matc
 perturbation -kappa tau_d it estimates, the reaching time against Moreno–Osorio's bound, and
 chattering as amplitude, frequency, power and total variation of the torque and the rotor pair.
 All numbers come from ``stviz.diagnostics`` and ``stviz.chattering`` on the flights' traces;
-nothing here computes physics. The renderer calls :meth:`DiagnosticsPanel.render` at ~2 Hz.
+nothing here computes physics. The renderer calls :meth:`DiagnosticsPanel.render` at 1 Hz; it sends nothing while no flight moves.
 """
 
 from __future__ import annotations
@@ -76,6 +76,8 @@ class DiagnosticsPanel:
             self._folder = gui.add_folder("Phase portrait and estimator")
         self.plots: dict[str, Any] = {}
         self._shown: str | None = None
+        #: (epoch, controller, last sample time, metrics window) drawn last: a paused run is not re-sent
+        self._drawn: tuple[Any, ...] | None = None
 
     def _build_plots(self, name: str) -> None:
         for h in self.plots.values():
@@ -120,6 +122,10 @@ class DiagnosticsPanel:
         if self.pick.value not in names:
             self.pick.value = names[0]
         chosen = self.pick.value
+        state = (epoch, chosen, start, tuple((n, tr["t"].size) for n, _, _, tr in flights))
+        if state == self._drawn:
+            return  # nothing flew since the last frame (paused, finished): send nothing
+        self._drawn = state
         if chosen != self._shown:
             self._build_plots(chosen)
         lines = [
