@@ -35,6 +35,8 @@ def test_phase_portrait_and_estimator_show_for_flying_super_twisting() -> None:
             page.set_default_timeout(90_000)
             page.goto(dash.url)
             page.get_by_text("Sliding-mode diagnostics", exact=True).wait_for()
+            assert page.locator(".u-title", has_text="phase portrait").count() == 0  # off: nothing drawn
+            page.get_by_label("Show diagnostics", exact=True).check()
             wait_for(
                 lambda: dash.loop.flights[0].sim.t > 4.0, 120, "the vehicle to fly past its reaching phase"
             )

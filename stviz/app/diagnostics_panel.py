@@ -57,8 +57,8 @@ def _decimate(n: int) -> slice:
 
 
 class DiagnosticsPanel:
-    """A folder "Sliding-mode diagnostics": a flown-controller choice, two phase portraits,
-    two estimator plots and a table; drawn from ``loop``'s flights."""
+    """A folder "Sliding-mode diagnostics": a switch (off by default), a flown-controller choice,
+    two phase portraits, two estimator plots and a table; drawn from ``loop``'s flights."""
 
     def __init__(self, server: viser.ViserServer, loop: SimLoop) -> None:
         self.server, self.loop = server, loop
@@ -66,6 +66,12 @@ class DiagnosticsPanel:
         #: (epoch, controller, preset) -> the reaching bound per axis, computed once per run
         self._bounds: dict[tuple[int, str, int], dict[str, float | None]] = {}
         with gui.add_folder("Sliding-mode diagnostics"):
+            # off by default: four live charts cost every viewer's page, on 2 slow cores too
+            self.show = gui.add_checkbox(
+                "Show diagnostics",
+                False,
+                hint="phase portraits, the integral as estimator, reaching, chattering",
+            )
             self.pick = gui.add_dropdown(
                 "Diagnose",
                 (loop.primary,),
@@ -110,6 +116,13 @@ class DiagnosticsPanel:
 
     def render(self) -> None:
         """Copy the flights' traces under the loop's lock, then redraw (outside it)."""
+        if not self.show.value:
+            if self.plots or self.table_md.content:
+                for h in self.plots.values():
+                    h.remove()
+                self.plots, self._shown, self._drawn = {}, None, None
+                self.table_md.content = ""
+            return
         loop = self.loop
         with loop._lock:
             flights = [(f.name, f.sim.start, f.sim.period, _Columns(f.sim.trace)) for f in loop.flights]
