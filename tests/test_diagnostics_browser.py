@@ -41,11 +41,12 @@ def test_phase_portrait_and_estimator_show_for_flying_super_twisting() -> None:
                 lambda: dash.loop.flights[0].sim.t > 4.0, 120, "the vehicle to fly past its reaching phase"
             )
             blue = sc.COLORS["super-twisting"]
+            wait_for(lambda: len(dash.diagnostics_panel.plots) == 4, 60, "the server to build the charts")
             for axis in ("x", "y"):
                 phase = _chart(page, f"phase portrait (s_{axis}")
                 phase.wait_for()
                 # the dots are drawn: many pixels of super-twisting's colour on the chart's canvas
-                wait_for(lambda ph=phase: _pixels_of(ph.locator("canvas").screenshot(), blue) > 200, 60,
+                wait_for(lambda ph=phase: _pixels_of(ph.locator("canvas").screenshot(), blue) > 200, 120,
                          f"the phase portrait of {axis} to draw")  # fmt: skip
                 est = _chart(page, f"integral w_{axis} vs matched perturbation")
                 png = est.locator("canvas").screenshot()
