@@ -93,8 +93,13 @@ def test_inspector_plots_a_live_field_and_asks_parameters_only_when_told(tmp_pat
 
 @pytest.mark.timeout(300)
 def test_inspector_follows_the_replay_time_slider():
+    from stviz.mavlink.scoring import score_log, simulate_from
+
     log = load_log(DATA / "arducopter-3.3-pixhawk.bin", fields=True)
-    app = ReplayDashboard(log, "127.0.0.1", free_port(), speed=1.0)
+    preset = load_preset("paper-sim")
+    scored = score_log(log, preset, "arm")
+    sims = simulate_from(log, preset, scored, ["super-twisting"])
+    app = ReplayDashboard(log, "127.0.0.1", free_port(), speed=1.0, score=(scored, sims))
     app.start()
     try:
         with sync_playwright() as p:
@@ -102,6 +107,10 @@ def test_inspector_follows_the_replay_time_slider():
             page = open_page(b, app.url, 1400, 1000)
             page.get_by_role("button", name="Pause", exact=True).click()
             wait_for(lambda: not app.playing, 60, "pause")
+            # the score of the flight and of the simulated controller, as the scoring computed them
+            page.get_by_text("anchored at arm").first.wait_for()
+            page.get_by_text(f"{scored.metrics['x'].rmse:.3f}").first.wait_for()
+            page.get_by_text("super-twisting (simulated, finished)").first.wait_for()
             page.get_by_text("MAVLink inspector").first.click()
             page.get_by_text("37 message types").first.wait_for()
             select(page, "Message", "EKF1")
