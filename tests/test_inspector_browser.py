@@ -91,6 +91,7 @@ def test_inspector_plots_a_live_field_and_asks_parameters_only_when_told(tmp_pat
         dash.stop()
 
 
+@pytest.mark.slow  # flies a simulation from the logged state
 @pytest.mark.timeout(300)
 def test_inspector_follows_the_replay_time_slider():
     from stviz.mavlink.scoring import score_log, simulate_from
