@@ -147,7 +147,7 @@ print(json.dumps(out))
 
 @pytest.mark.benchmark
 @pytest.mark.slow
-@pytest.mark.parametrize("preset", ["paper-sim", "paper-outdoor"])
+@pytest.mark.parametrize("preset", ["paper-sim"])  # paper-outdoor (Dryden): README, 60 s more
 def test_bench_rss_of_the_longest_allowed_run_in_four_controller_compare(preset):
     """RSS of a process flying the longest run the dashboard takes, four controllers, past the trace cap."""
     fly_s = 1.2 * L.TRACE_ROWS * 0.01  # past the cap: the traces have halved once

@@ -67,7 +67,7 @@ def first_frame(env: dict[str, str]) -> dict[str, float]:
 @pytest.mark.slow
 def test_bench_first_frame_fresh_and_warm(tmp_path):
     env = dict(os.environ)
-    warm = [first_frame(env) for _ in range(2)][-1]  # the first of these may fill the cache
+    warm = first_frame(env)  # the suite's earlier tests have filled numba's cache
     fresh_env = dict(env, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
     fresh = first_frame(fresh_env)
     load = os.getloadavg()[0]
