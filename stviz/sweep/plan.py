@@ -206,7 +206,9 @@ class _Plan:
         self.substeps = max(1, int(round(self.period / s.dt)))  # as Simulation and batch_from_preset
         self.dt = self.period / self.substeps
         self.n_steps = int(math.ceil(s.duration / self.period - 1e-9))
-        self.ctrl_id = -1 if is_plugin(controller) else K.controller_id(controller)  # -1: stviz.sweep.pool flies it
+        self.ctrl_id = (
+            -1 if is_plugin(controller) else K.controller_id(controller)
+        )  # -1: stviz.sweep.pool flies it
         self.base_table = preset_table(preset)
 
         # packed gains of every cell
