@@ -14,6 +14,9 @@ import pytest
 from stviz import bench
 from stviz.control import REGISTRY
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 
 @pytest.mark.benchmark
 def test_bench_json_has_every_figure_and_prints_them(capsys):

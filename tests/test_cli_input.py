@@ -16,6 +16,9 @@ import pytest
 
 from tests.conftest import run_cli
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 HUGE = "9" * 400  # an integer literal no float holds (floats end near 1.8e308)
 
 

@@ -18,6 +18,9 @@ from stviz.app.loop import SetCompare, SetLoop
 from stviz.presets import load_preset
 from tests.browser import free_port, launch, open_page, wait_for
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 WALL_S = 20.0
 
 

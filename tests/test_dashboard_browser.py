@@ -19,6 +19,9 @@ from stviz.presets import load_preset
 from tests.browser import SCREENSHOTS, dismiss_webgl_notice, free_port, launch, select, set_slider, wait_for
 from tests.conftest import run_cli
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def dash():

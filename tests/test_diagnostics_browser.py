@@ -7,6 +7,7 @@ import io
 import numpy as np
 import pytest
 from PIL import Image
+from playwright.sync_api import Error as PlaywrightError
 from playwright.sync_api import sync_playwright
 
 from stviz.app import scene as sc
@@ -18,6 +19,20 @@ from tests.browser import SCREENSHOTS, free_port, launch, wait_for
 def _pixels_of(png: bytes, rgb: tuple[int, int, int], tol: int = 40) -> int:
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
     return int(np.count_nonzero(np.abs(img - np.array(rgb)).sum(axis=2) < tol))
+
+
+def _shot(chart) -> bytes | None:  # type: ignore[no-untyped-def]
+    """The chart's canvas as PNG, or None when the chart replaced its canvas between lookup and shot
+    (it redraws at 1 Hz): the caller looks again."""
+    try:
+        return chart.locator("canvas").screenshot(timeout=20_000)  # type: ignore[no-any-return]
+    except PlaywrightError:
+        return None
+
+
+def _colour_count(chart, *colours: tuple[tuple[int, int, int], int]) -> int:  # type: ignore[no-untyped-def]
+    png = _shot(chart)
+    return -1 if png is None else sum(_pixels_of(png, rgb, tol) for rgb, tol in colours)
 
 
 def _chart(page, title: str):  # type: ignore[no-untyped-def]
@@ -46,12 +61,12 @@ def test_phase_portrait_and_estimator_show_for_flying_super_twisting() -> None:
                 phase = _chart(page, f"phase portrait (s_{axis}")
                 phase.wait_for()
                 # the dots are drawn: many pixels of super-twisting's colour on the chart's canvas
-                wait_for(lambda ph=phase: _pixels_of(ph.locator("canvas").screenshot(), blue) > 200, 120,
+                wait_for(lambda ph=phase: _colour_count(ph, (blue, 40)) > 200, 120,
                          f"the phase portrait of {axis} to draw")  # fmt: skip
                 est = _chart(page, f"integral w_{axis} vs matched perturbation")
-                png = est.locator("canvas").screenshot()
                 # w and −κ τ_d overlap where the integral estimates well: count the two colours together
-                assert _pixels_of(png, blue, 90) + _pixels_of(png, (34, 34, 34), 90) > 150
+                wait_for(lambda e=est: _colour_count(e, (blue, 90), ((34, 34, 34), 90)) > 150, 120,
+                         f"the estimator of {axis} to draw")  # fmt: skip
                 legend = est.locator(".u-legend").inner_text()
                 assert f"w_{axis}" in legend and "κ τ_d" in legend
             # what the page shows is what the server drew: the chart's data is the flight's s and s'

@@ -1,4 +1,4 @@
-"""Hardening: many viewers at once, and an hour of flight at 20x (a classroom afternoon).
+"""Hardening: many viewers at once, and a long flight at 20x (STVIZ_SOAK_MIN=60: a classroom hour).
 
 These run for minutes and print their figures (the README quotes them). They
 assert what must hold on any machine: every viewer keeps receiving, the run
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import time
 
 import numpy as np
@@ -20,7 +21,10 @@ from stviz.app.loop import SetCompare, SetLoop, SetSpeed
 from stviz.presets import load_preset
 from tests.browser import free_port, wait_for
 
-VIEWERS = 20
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
+VIEWERS = 40
 VIEW_S = 60.0
 
 
@@ -55,15 +59,11 @@ async def viewer(port: int, seconds: float, buckets: list[int]) -> None:
             buckets[min(int(elapsed // 10), len(buckets) - 1)] += len(msg)
 
 
-def test_twenty_viewers_for_a_minute_in_compare_mode(capsys):
-    many_viewers(VIEWERS, capsys)
-
-
 @pytest.mark.benchmark
-@pytest.mark.slow
-def test_bench_a_class_of_forty_for_a_minute_in_compare_mode(capsys):
-    """Issue 13's class of 40: the same measure, twice the viewers (figures in the README)."""
-    many_viewers(40, capsys)
+def test_a_class_of_forty_for_a_minute_in_compare_mode(capsys):
+    """Issue 13's class of 40 (it replaced the 20-viewer test: the same asserts, twice the viewers;
+    its figures are printed for the README)."""
+    many_viewers(VIEWERS, capsys)
 
 
 def many_viewers(viewers: int, capsys) -> None:  # type: ignore[no-untyped-def]
@@ -107,7 +107,12 @@ def many_viewers(viewers: int, capsys) -> None:  # type: ignore[no-untyped-def]
         dash.stop()
 
 
-def test_an_hour_of_flight_at_20x_keeps_memory_and_step_time_flat(capsys):
+#: simulated minutes of the soak: 5 in the suite (15 s of wall time at 20x); STVIZ_SOAK_MIN=60 is the
+#: hour the README's hardening row measured
+SOAK_MIN = int(os.environ.get("STVIZ_SOAK_MIN", "5"))
+
+
+def test_a_long_flight_at_20x_keeps_memory_and_step_time_flat(capsys):
     dash = make_dash(20.0)
     try:
 
@@ -119,7 +124,7 @@ def test_an_hour_of_flight_at_20x_keeps_memory_and_step_time_flat(capsys):
         wait_for(lambda: dash.loop.periods_stepped >= 6000, 120, "the first simulated minute")
         step1 = float(np.median(dash.loop.step_times.view()))
         mem1 = rss_mb()
-        wait_for(lambda: dash.loop.periods_stepped >= 360_000, 400, "an hour of simulated flight")
+        wait_for(lambda: dash.loop.periods_stepped >= SOAK_MIN * 6000, 7 * SOAK_MIN + 60, "the soak's flight")
         step60 = float(np.median(dash.loop.step_times.view()))
         mem60 = rss_mb()
         figures = {
@@ -127,7 +132,7 @@ def test_an_hour_of_flight_at_20x_keeps_memory_and_step_time_flat(capsys):
             "step_ms_first_minute": round(step1 * 1e3, 3),
             "step_ms_last_minute": round(step60 * 1e3, 3),
             "rss_mb_first_minute": round(mem1, 1),
-            "rss_mb_after_an_hour": round(mem60, 1),
+            "rss_mb_at_the_end": round(mem60, 1),
             "frames_rendered": dash.frames_rendered,
         }
         with capsys.disabled():

@@ -14,6 +14,9 @@ from stviz.sim import RUNNING, Simulation
 from tests.browser import free_port, launch, set_slider, wait_for
 from tests.conftest import run_cli
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def dash():

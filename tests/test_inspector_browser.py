@@ -22,6 +22,9 @@ from tests.browser import SCREENSHOTS, free_port, launch, open_page, select, set
 from tests.conftest import DATA
 from tests.test_mavlink_link import VEHICLE, free_udp_port
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 VALUE = re.compile(r"= \*{0,2}(-?[0-9.e+-]+)")
 
 

@@ -16,6 +16,9 @@ from stviz.presets import load_preset
 from tests.browser import SCREENSHOTS, free_port, launch, open_page, wait_for
 from tests.test_mavlink_link import VEHICLE, free_udp_port
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 
 def start_vehicle(port: int) -> subprocess.Popen[bytes]:
     return subprocess.Popen(

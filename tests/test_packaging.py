@@ -11,6 +11,9 @@ import pytest
 
 from tests.conftest import ROOT
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory):

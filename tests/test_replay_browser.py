@@ -11,6 +11,9 @@ from stviz.mavlink.logs import load_log
 from tests.browser import SCREENSHOTS, free_port, launch, open_page, set_slider, wait_for
 from tests.conftest import SHARED
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def app():

@@ -16,6 +16,9 @@ import pytest
 from tests.browser import free_port
 from tests.conftest import SHARED, run_cli
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 
 def start(*args: str) -> tuple[subprocess.Popen[str], str]:
     proc = subprocess.Popen(

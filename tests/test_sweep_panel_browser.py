@@ -10,6 +10,9 @@ from stviz.app.dashboard import Dashboard
 from stviz.presets import load_preset
 from tests.browser import SCREENSHOTS, free_port, launch, open_page, wait_for
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 
 @pytest.mark.timeout(300)
 def test_sweep_panel_runs_shows_the_heat_map_and_a_click_loads_the_cell():

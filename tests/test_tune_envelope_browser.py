@@ -9,6 +9,9 @@ from stviz.app.dashboard import Dashboard
 from stviz.presets import load_preset
 from tests.browser import free_port, launch, open_page, wait_for
 
+#: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
+pytestmark = pytest.mark.slow
+
 
 @pytest.mark.timeout(420)
 def test_tune_fairly_then_load_and_the_envelope_shows_who_wins():
