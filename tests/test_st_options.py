@@ -15,6 +15,7 @@ from stviz import chattering, kernel
 from stviz.analysis import hurwitz
 from stviz.control import REGISTRY, laws
 from stviz.presets import PresetError, load_preset
+from stviz.reference import CubicReference
 from stviz.sim import Simulation
 
 LATE = 20.0
@@ -225,3 +226,17 @@ def test_saturated_variant_keeps_the_torque_within_the_rotors_authority():
         )
     assert over["false"] > 10  # 47 samples on x alone: the plain law asks for more than the rotors give
     assert over["true"] == 0
+
+
+def test_quintic_reference_by_hand():
+    # H (10 u^2 - 20 u^3 + 15 u^4 - 4 u^5), u = t / t_f, H = 15 m, t_f = 35 s
+    ref = CubicReference.quintic((15.0, 10.0), 35.0)
+    assert ref.shape == "quintic" and ref.lengths == pytest.approx((15.0, 10.0))
+    s = ref.sample(17.5)  # u = 1/2: p = 10/4 - 20/8 + 15/16 - 4/32 = 0.8125, p' = 20 u (1-u)^3 = 1.25
+    assert s.pos[0] == pytest.approx(15.0 * 0.8125) and s.vel[0] == pytest.approx(15.0 * 1.25 / 35.0)
+    # p'' = 20 (1-u)^2 (1-4u) = -5 at u = 1/2; p''' = -120 (1-u)(1-2u) = 0 there
+    assert s.acc[0] == pytest.approx(15.0 * -5.0 / 35.0**2) and s.jerk[0] == pytest.approx(0.0, abs=1e-12)
+    end = ref.sample(35.0 - 1e-9)  # arriving: velocity, acceleration and jerk all go to zero
+    assert abs(end.vel[0]) < 1e-9 and abs(end.acc[0]) < 1e-6 and abs(end.jerk[0]) < 1e-6
+    start = ref.sample(0.0)  # and it leaves from rest with acceleration 20 H / t_f^2
+    assert start.vel[0] == 0.0 and start.acc[0] == pytest.approx(20.0 * 15.0 / 35.0**2)
