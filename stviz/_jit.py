@@ -69,10 +69,8 @@ def kernel_cache_is_cold() -> bool:
             return True
     except OSError:
         pass
-    dirs = [here / "__pycache__"]
-    custom = os.environ.get("NUMBA_CACHE_DIR")
-    if custom:
-        dirs.append(Path(custom))
+    custom = os.environ.get("NUMBA_CACHE_DIR")  # numba then caches there and only there
+    dirs = [Path(custom)] if custom else [here / "__pycache__"]
     return not any(glob.glob(str(d / "**" / "kernel._fly-*.nbi"), recursive=True) for d in dirs)
 
 
@@ -86,3 +84,143 @@ def announce_compile() -> None:
             file=sys.stderr,
             flush=True,
         )
+
+
+# --- flying interpreted while the kernel compiles elsewhere --------------------------
+# A numba dispatcher runs its Python body when it is swapped out of the module namespace
+# that its callers look it up in: every compiled function here calls the others through
+# module globals. ``run_interpreted`` swaps every dispatcher bound in a stviz module for its
+# Python function, so nothing compiles in this process; ``run_compiled`` puts them back.
+# The dashboard flies that way while a second process fills numba's cache
+# (``stviz.app.warmup``), then loads the cached machine code (``load_signatures``) and swaps.
+_SWAPPED: dict[int, Any] = {}  #: id(python function) -> its dispatcher, while interpreted
+_INTERPRETED = False
+
+
+def _stviz_modules() -> list[Any]:
+    import sys
+
+    return [
+        m for n, m in list(sys.modules.items()) if m is not None and (n == "stviz" or n.startswith("stviz."))
+    ]
+
+
+def _is_dispatcher(value: Any) -> bool:
+    if _numba is None:
+        return False
+    from numba.core.dispatcher import Dispatcher
+
+    return isinstance(value, Dispatcher)
+
+
+def interpreted_active() -> bool:
+    """Whether the compiled functions currently run their Python bodies (``run_interpreted``)."""
+    return _INTERPRETED
+
+
+def run_interpreted() -> int:
+    """Swap every compiled function bound in stviz's modules for its Python body; returns how many.
+
+    Modules imported afterwards bind the Python bodies too (their ``from … import`` reads the
+    swapped names), and ``run_compiled`` restores those as well. Nothing compiles meanwhile.
+    """
+    global _INTERPRETED
+    if _numba is None:
+        return 0
+    n = 0
+    for module in _stviz_modules():
+        for name, value in list(vars(module).items()):
+            if _is_dispatcher(value):
+                _SWAPPED[id(value.py_func)] = value
+                setattr(module, name, value.py_func)
+                n += 1
+    _INTERPRETED = n > 0
+    return n
+
+
+def run_compiled() -> int:
+    """Put the compiled functions back wherever ``run_interpreted`` left a Python body; returns how many."""
+    global _INTERPRETED
+    n = 0
+    for module in _stviz_modules():
+        for name, value in list(vars(module).items()):
+            disp = _SWAPPED.get(id(value))
+            if disp is not None and disp.py_func is value:
+                setattr(module, name, disp)
+                n += 1
+    _INTERPRETED = False
+    return n
+
+
+def _dispatchers() -> dict[str, Any]:
+    """Every compiled function of stviz's modules (swapped out or not), by module.qualname."""
+    found: dict[str, Any] = {}
+    for disp in [
+        *_SWAPPED.values(),
+        *(v for m in _stviz_modules() for v in vars(m).values() if _is_dispatcher(v)),
+    ]:
+        found[f"{disp.py_func.__module__}.{disp.py_func.__qualname__}"] = disp
+    return found
+
+
+def signatures_path() -> Any:
+    """Where the dashboard keeps the signatures its warm-up compiled, beside numba's cache."""
+    from pathlib import Path
+
+    custom = os.environ.get("NUMBA_CACHE_DIR")
+    return (
+        Path(custom) if custom else Path(__file__).resolve().parent / "__pycache__"
+    ) / "dashboard.signatures"
+
+
+def save_signatures(path: Any, merge: bool = False) -> int:
+    """Write the signatures this process compiled (numba's types, pickled) to ``path``; returns how many.
+
+    ``merge``: keep those the file already lists too (another process may have compiled more).
+    """
+    import pickle
+    from pathlib import Path
+
+    sigs = {key: list(d.signatures) for key, d in _dispatchers().items() if d.signatures}
+    path = Path(path)
+    if merge and path.is_file():
+        try:
+            with open(path, "rb") as f:
+                old = pickle.load(f)
+        except Exception:  # unreadable: replaced by this process's
+            old = {}
+        for key, more in old.items() if isinstance(old, dict) else ():
+            sigs.setdefault(key, [])
+            sigs[key] += [sig for sig in more if sig not in sigs[key]]
+    part = path.with_name(f"{path.name}.{os.getpid()}.part")
+    with open(part, "wb") as f:
+        pickle.dump(sigs, f)
+    os.replace(part, path)  # whole or not at all, for a dashboard starting meanwhile
+    return sum(len(v) for v in sigs.values())
+
+
+def load_signatures(path: Any) -> tuple[int, list[str]]:
+    """Give this process's dispatchers the signatures in ``path`` (from numba's cache, when there).
+
+    Returns how many were loaded and the names of those that failed (a cache miss while
+    interpreted cannot compile: the callees are Python functions then).
+    """
+    import pickle
+
+    with open(path, "rb") as f:
+        sigs = pickle.load(f)  # our own file, written by save_signatures
+    mine = _dispatchers()
+    loaded, failed = 0, []
+    for key, sig_list in sigs.items():
+        disp = mine.get(key)
+        if disp is None:
+            continue
+        for sig in sig_list:
+            if sig in disp.signatures:
+                continue
+            try:
+                disp.compile(sig)
+                loaded += 1
+            except Exception:  # any numba error: that function compiles on first use instead
+                failed.append(key)
+    return loaded, failed

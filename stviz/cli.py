@@ -218,8 +218,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             publisher = SimPublisher(args.mavlink_out)
         except LinkError as err:
             raise UsageError(f"--mavlink-out: {err}") from None
-    _announce_compile()
-    return serve(
+    return serve(  # on a fresh install it flies interpreted while the kernel compiles (stviz.app.warmup)
         args.preset, args.host, args.port, args.controller, mavlink=link, publisher=publisher,
         classroom=args.classroom, lesson_name=args.lesson, present=args.present,
     )  # fmt: skip

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from stviz._jit import interpreted_active
 from stviz.errors import UserError
 
 
@@ -25,6 +26,13 @@ class BackgroundJob:
         self._busy = threading.Lock()
 
     def start(self) -> None:
+        if interpreted_active():  # a batch interpreted would take minutes: the kernel is seconds away
+            self._notify(
+                "warning",
+                f"{self._what}: the simulation kernel is still compiling (first run after install); "
+                "try again in a few seconds",
+            )
+            return
         if not self._busy.acquire(blocking=False):
             self._notify("warning", f"{self._what} is already running")
             return

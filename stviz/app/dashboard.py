@@ -9,6 +9,7 @@ import contextlib
 import io
 import re
 import socket
+import sys
 import threading
 import time
 import zipfile
@@ -20,7 +21,9 @@ import viser
 import viser.uplot as uplot
 from numpy.typing import NDArray
 
+from stviz._jit import interpreted_active
 from stviz.app import scene as sc
+from stviz.app import warmup
 from stviz.app.classroom import Classroom, class_urls
 from stviz.app.lesson_panel import LessonPanel, add_shortcuts
 from stviz.app.loop import (
@@ -257,10 +260,14 @@ class Dashboard:
         wide panel beside the scene)."""
         self.present = present
         check_port_free(host, port)
-        self.loop = SimLoop(preset)
-        self._conditions_cache: tuple[Preset, float, list[str]] | None = None
+        # the server first: the page loads in the browser while the rest is built (its state
+        # reaches a page that connected early as it is added), and the classroom's guard
+        # is in place before any page can ask for anything
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.host, self.port = host, self.server.get_port()
+        self.classroom = Classroom(self.server) if classroom else None
+        self.loop = SimLoop(preset)
+        self._conditions_cache: tuple[Preset, float, bool, list[str]] | None = None
         self.server.gui.configure_theme(
             show_share_button=False, control_width="large", brand_color=(31, 119, 180)
         )
@@ -282,7 +289,6 @@ class Dashboard:
         # the keys only with a lesson: with viser's command hotkeys registered, a second page's
         # first click on a dropdown hung in headless Chromium (tests/test_dashboard_browser.py)
         self.shortcuts = add_shortcuts(self.server, self.loop, self.lesson_panel) if lesson else []
-        self.classroom = Classroom(self.server) if classroom else None
         if self.lesson_panel is not None:
             self.lesson_panel.go(0)
         self._build_static_scene(preset)
@@ -297,6 +303,7 @@ class Dashboard:
                 self.server, mavlink, lambda: self.loop.preset, self._on_notice, lambda: self.scale_sl.value
             )
         self.publisher = publisher
+        self.warmup: Any = None  #: a ``stviz.app.warmup.KernelWarmup`` while serve() flies interpreted
 
     # --- lifecycle --------------------------------------------------------------
     @property
@@ -316,6 +323,9 @@ class Dashboard:
 
     def stop(self) -> None:
         """Stop threads, close the vehicle link and publisher (flushing recordings), free the port."""
+        if self.warmup is not None:
+            self.warmup.stop()
+        warmup.remember_signatures()
         self._stop.set()
         self.loop.stop()
         for t in getattr(self, "_threads", []):
@@ -873,10 +883,11 @@ class Dashboard:
         """The gain-condition tables, recomputed only when the preset or the metrics window changes."""
         start = self.loop.metrics_from
         cached = self._conditions_cache
-        if cached is None or cached[0] is not preset or cached[1] != start:
-            cached = (preset, start, analysis_markdown(analyse(preset, start)))
+        flown = not interpreted_active()  # l2 from a flight once the kernel is compiled (warm-up)
+        if cached is None or cached[0] is not preset or cached[1] != start or cached[2] != flown:
+            cached = (preset, start, flown, analysis_markdown(analyse(preset, start, flown)))
             self._conditions_cache = cached
-        return list(cached[2])
+        return list(cached[3])
 
     # --- recording and export -------------------------------------------------------
     def _restart_recording(self) -> None:
@@ -1004,6 +1015,15 @@ def warn_if_public(host: str) -> None:
               "this machine is on", flush=True)  # fmt: skip
 
 
+def _kernel_ready(made: list[Dashboard], compiled: bool, seconds: float, problem: str | None) -> None:
+    """The warm-up's compiled functions are in (``stviz.app.warmup``): previews and the flown l2 follow."""
+    if problem or compiled:
+        what = f"stviz: kernel compiled and loaded after {seconds:.1f} s"
+        print(what + (f" ({problem})" if problem else ""), file=sys.stderr, flush=True)
+    for dash in made:
+        dash.loop.kernel_ready()
+
+
 def serve(
     preset_name: str,
     host: str,
@@ -1028,16 +1048,29 @@ def serve(
     if controller:
         preset = replace(preset, controller=controller)
     warn_if_public(host)
-    dash = Dashboard(
-        preset,
-        host,
-        port,
-        mavlink=mavlink,
-        publisher=publisher,
-        classroom=classroom,
-        lesson=lesson,
-        present=present,
-    )
+    warm = None
+    made: list[Dashboard] = []  # the dashboard, once built (the warm-up may finish first)
+    if warmup.needed():  # a fresh install: fly interpreted now, compiled when the cache is filled
+        source = ["--lesson", lesson_name] if lesson_name else ["--preset", preset_name]
+        warm = warmup.KernelWarmup(source, lambda s, problem: _kernel_ready(made, warm.compiling, s, problem))
+        warm.start()
+        if warm.compiling:
+            print(
+                "stviz: first run after install: flying interpreted while the kernel compiles in the background",
+                file=sys.stderr,
+                flush=True,
+            )
+    try:
+        dash = Dashboard(
+            preset, host, port, mavlink=mavlink, publisher=publisher,
+            classroom=classroom, lesson=lesson, present=present,
+        )  # fmt: skip
+    except BaseException:
+        if warm is not None:
+            warm.stop()
+        raise
+    dash.warmup = warm
+    made.append(dash)
     what = f"lesson {lesson.name}" if lesson else f"preset {preset.name}"
     banner = f"stviz dashboard on {dash.url}  ({what}; Ctrl-C stops)"
     if dash.classroom is not None:

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from stviz._jit import interpreted_active
 from stviz.analysis import AxisMetrics
 from stviz.conditions import AxisReport, preset_report
 from stviz.control import REGISTRY
@@ -345,6 +346,7 @@ class SimLoop:
         self._preview_listeners: list[Callable[[NDArray[np.float64], int], None]] = []
         self._preview_request = threading.Event()
         self._preview_version = 0
+        self._preview_pending = False  #: a preview asked for while interpreted (stviz.app.warmup)
         #: the last APPLIED_KEPT intents applied, in order (for tests and the log)
         self.applied: deque[Intent] = deque(maxlen=APPLIED_KEPT)
         self.intent_seq = 0  #: how many intents have started applying
@@ -720,12 +722,21 @@ class SimLoop:
         path = np.column_stack((tr["x"], tr["y"], tr["z"]))[::stride]
         return path, version
 
+    def kernel_ready(self) -> None:
+        """The compiled functions are back (``stviz.app.warmup``): fly the preview that waited."""
+        if self._preview_pending:
+            self._preview_pending = False
+            self._request_preview()
+
     def _preview_worker(self) -> None:
         while not self._stop.is_set():
             self._preview_request.wait()
             self._preview_request.clear()
             if self._stop.is_set():
                 return
+            if interpreted_active():  # the kernel is compiling elsewhere (stviz.app.warmup): later
+                self._preview_pending = True
+                continue
             try:
                 path, version = self.compute_preview()
             except Exception as err:  # a preview must never take the loop down
