@@ -72,6 +72,7 @@ class KernelWarmup:
         if self._proc is not None:
             _, err = self._proc.communicate()
             if self._stopped.is_set():
+                shutil.rmtree(self._dir, ignore_errors=True)
                 return
             if self._proc.returncode != 0 or not sigs.is_file():
                 last = err.decode(errors="replace").strip().splitlines()[-1:] or ["no output"]
@@ -83,10 +84,10 @@ class KernelWarmup:
                 failed = [f"{sigs} ({err})"]
             if failed:
                 problem = f"not in numba's cache: {', '.join(sorted(set(failed)))}; compiled on first use"
-            elif self._proc is not None:  # the next start loads these at once
-                with contextlib.suppress(OSError):
-                    shutil.copyfile(sigs, _jit.signatures_path())
         _jit.run_compiled()
+        if problem is None and self._proc is not None:
+            remember_signatures()  # the next start loads these at once
+        shutil.rmtree(self._dir, ignore_errors=True)
         self.ready.set()
         self._on_ready(time.perf_counter() - self.started_at, problem)
 
