@@ -40,8 +40,11 @@ def browser():
         b.close()
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def page(browser, dash):
+    """One page for the module, as a user keeps one tab open: a page load (~10 s here) is paid once, not
+    per test; the first test checks it. The tests share the run as they share ``dash``: each puts the
+    speed and Compare mode back."""
     ctx = browser.new_context(viewport={"width": 1500, "height": 950}, accept_downloads=True)
     pg = ctx.new_page()
     pg.set_default_timeout(90_000)  # software WebGL on 2 cores: generous, but conditions, not sleeps
