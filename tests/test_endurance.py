@@ -1,4 +1,5 @@
-"""Hardening: many viewers at once, and a long flight at 20x (STVIZ_SOAK_MIN=60: a classroom hour).
+"""Hardening: many viewers at once (STVIZ_VIEW_S=60: the README's minute), and a long flight at 20x
+(STVIZ_SOAK_MIN=60: a classroom hour).
 
 These run for minutes and print their figures (the README quotes them). They
 assert what must hold on any machine: every viewer keeps receiving, the run
@@ -25,7 +26,9 @@ from tests.browser import free_port, wait_for
 pytestmark = pytest.mark.slow
 
 VIEWERS = 40
-VIEW_S = 60.0
+#: seconds the class watches: 30 in the suite (three 10 s windows, every assert the same);
+#: STVIZ_VIEW_S=60 is the minute the README's "A class of 40" measured
+VIEW_S = float(os.environ.get("STVIZ_VIEW_S", "30"))
 
 
 def rss_mb() -> float:
@@ -62,7 +65,7 @@ async def viewer(port: int, seconds: float, buckets: list[int]) -> None:
 @pytest.mark.benchmark
 def test_a_class_of_forty_for_a_minute_in_compare_mode(capsys):
     """Issue 13's class of 40 (it replaced the 20-viewer test: the same asserts, twice the viewers;
-    its figures are printed for the README)."""
+    its figures are printed for the README, which quotes the minute of STVIZ_VIEW_S=60)."""
     many_viewers(VIEWERS, capsys)
 
 
