@@ -14,9 +14,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from stviz import __version__, accuracy, bench, plugins, sweep
+from stviz import __version__
 from stviz.errors import UserError
-from stviz.sweep import tune_cli
+
+# Each command imports what it needs when it runs (the compiled laws pull numba, ~0.5 s): `stviz
+# presets`, `stviz lessons` and a mistyped argument stay quick.
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE = 0, 1, 2
 
@@ -40,15 +42,32 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or, given ``command``, of that one: the others are still listed
+    (and ``stviz --help`` unchanged), without the options whose modules take long to import."""
     p = _Parser(prog="stviz", description="Super-twisting quadrotor trajectory-tracking laboratory.")
     p.add_argument("--version", action="version", version=f"stviz {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
+    for name, text, add_options in _SUBCOMMANDS:
+        parser = sub.add_parser(name, help=text)
+        if add_options is not None and command in (None, name):
+            add_options(parser)
+    return p
 
-    sub.add_parser("presets", help="list the built-in presets")
 
-    run = sub.add_parser("run", help="run headless and print a summary table")
+def _command_in(argv: Sequence[str]) -> str:
+    """The command ``argv`` names: its first word that is not an option (stviz's own are flags)."""
+    return next((a for a in argv if not a.startswith("-")), "")
+
+
+def _plugin_option(parser: argparse.ArgumentParser) -> None:
+    from stviz import plugins
+
+    plugins.add_argument(parser)
+
+
+def _run_options(run: argparse.ArgumentParser) -> None:
     run.add_argument(
         "--preset",
         default="paper-sim",
@@ -82,9 +101,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true", help="fly at wall-clock speed (with --mavlink-out)")
     run.add_argument("--mavlink-out", default=None, metavar="URL",
                      help="publish the run as a MAVLink 2 vehicle, e.g. udpout:127.0.0.1:14550")  # fmt: skip
-    plugins.add_argument(run)
-    serve = sub.add_parser("serve", help="start the live dashboard in the browser")
-    plugins.add_argument(serve)
+    _plugin_option(run)
+
+
+def _serve_options(serve: argparse.ArgumentParser) -> None:
+    _plugin_option(serve)
     serve.add_argument(
         "--preset",
         default="paper-sim",
@@ -117,8 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--mavlink-out", default=None, metavar="URL",
                        help="publish the simulation as a MAVLink 2 vehicle, e.g. udpout:127.0.0.1:14550")  # fmt: skip
 
-    sub.add_parser("lessons", help="list the built-in lessons (stviz serve --lesson NAME opens one)")
-    rp = sub.add_parser("replay", help="play a flight log (.tlog, .bin, .ulg) in the dashboard")
+
+def _replay_options(rp: argparse.ArgumentParser) -> None:
     rp.add_argument("log", metavar="LOG", help="a MAVLink .tlog, ArduPilot .bin or PX4 .ulg file")
     rp.add_argument("--summary", action="store_true",
                     help="print a JSON summary (duration, message counts, rates, ENU range) and exit")  # fmt: skip
@@ -139,17 +160,29 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--host", default="127.0.0.1", help="address to bind (default: 127.0.0.1)")
     rp.add_argument("--port", type=_port, default=8080, help="port (default: 8080)")
 
-    sweep.add_arguments(
-        sub.add_parser("sweep", help="fly a grid of gains x wind seeds through the batch kernel")
-    )
-    bench.add_arguments(sub.add_parser("bench", help="time the compiled kernel on this machine"))
-    tune_cli.add_arguments(
-        sub.add_parser("tune", help="tune controllers fairly: one optimizer, budget, cost and limits for all")
-    )
-    accuracy.add_arguments(
-        sub.add_parser("accuracy", help="sampling accuracy: late RMS of s against the control period")
-    )
-    return p
+
+def _sweep_options(parser: argparse.ArgumentParser) -> None:
+    from stviz import sweep
+
+    sweep.add_arguments(parser)
+
+
+def _bench_options(parser: argparse.ArgumentParser) -> None:
+    from stviz import bench
+
+    bench.add_arguments(parser)
+
+
+def _tune_options(parser: argparse.ArgumentParser) -> None:
+    from stviz.sweep import tune_cli
+
+    tune_cli.add_arguments(parser)
+
+
+def _accuracy_options(parser: argparse.ArgumentParser) -> None:
+    from stviz import accuracy
+
+    accuracy.add_arguments(parser)
 
 
 def _speed(text: str) -> float:
@@ -469,12 +502,22 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     args.controller = ",".join(names)
     if args.out is not None:
         check_out_dir(args.out)
+    from stviz import sweep
+
     return sweep.main(args)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    from stviz import bench
+
     _announce_compile()
     return bench.main(args)
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from stviz.sweep import tune_cli
+
+    return tune_cli.main(args)
 
 
 def cmd_lessons(args: argparse.Namespace) -> int:
@@ -489,18 +532,36 @@ def cmd_accuracy(args: argparse.Namespace) -> int:
     names = _controller_list(args.controller, "super-twisting")
     if args.out is not None:
         check_out_dir(args.out)
+    from stviz import accuracy
+
     return accuracy.main(args, names)
 
 
+#: (command, its help line, what adds its options), in the order ``stviz --help`` lists them
+_SUBCOMMANDS: tuple[tuple[str, str, Any], ...] = (
+    ("presets", "list the built-in presets", None),
+    ("run", "run headless and print a summary table", _run_options),
+    ("serve", "start the live dashboard in the browser", _serve_options),
+    ("lessons", "list the built-in lessons (stviz serve --lesson NAME opens one)", None),
+    ("replay", "play a flight log (.tlog, .bin, .ulg) in the dashboard", _replay_options),
+    ("sweep", "fly a grid of gains x wind seeds through the batch kernel", _sweep_options),
+    ("bench", "time the compiled kernel on this machine", _bench_options),
+    ("tune", "tune controllers fairly: one optimizer, budget, cost and limits for all", _tune_options),
+    ("accuracy", "sampling accuracy: late RMS of s against the control period", _accuracy_options),
+)
+
 COMMANDS = {"presets": cmd_presets, "run": cmd_run, "serve": cmd_serve, "replay": cmd_replay}
-COMMANDS |= {"sweep": cmd_sweep, "bench": cmd_bench, "tune": tune_cli.main, "accuracy": cmd_accuracy}
+COMMANDS |= {"sweep": cmd_sweep, "bench": cmd_bench, "tune": cmd_tune, "accuracy": cmd_accuracy}
 COMMANDS["lessons"] = cmd_lessons
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(_command_in(argv)).parse_args(argv)
     try:
         if hasattr(args, "controller_files"):  # run, serve, sweep, tune: plug-in controllers first
+            from stviz import plugins
+
             plugins.load_files(args.controller_files)
         return COMMANDS[args.command](args)
     except UserError as err:
