@@ -6,6 +6,7 @@ import os
 import socket
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -56,6 +57,17 @@ def open_page(browser, url: str, width: int = 1500, height: int = 950, timeout_m
     page.set_default_timeout(timeout_ms)
     page.goto(url)
     return page
+
+
+@contextmanager
+def opened_page(browser, url: str, width: int = 1500, height: int = 950, timeout_ms: int = 90_000):  # type: ignore[no-untyped-def]
+    """``open_page`` on a browser a module shares (conftest's ``browser``), closed when the block ends
+    (a page left open goes on rendering in software, taking a core from the next test)."""
+    page = open_page(browser, url, width, height, timeout_ms)
+    try:
+        yield page
+    finally:
+        page.close()
 
 
 def free_port() -> int:

@@ -11,14 +11,13 @@ import time
 
 import numpy as np
 import pytest
-from playwright.sync_api import sync_playwright
 
 from stviz.app.dashboard import Dashboard
 from stviz.app.replay import ReplayDashboard
 from stviz.mavlink.link import MavlinkLink
 from stviz.mavlink.logs import load_log
 from stviz.presets import load_preset
-from tests.browser import SCREENSHOTS, free_port, launch, open_page, select, set_slider, wait_for
+from tests.browser import SCREENSHOTS, free_port, opened_page, select, set_slider, wait_for
 from tests.conftest import DATA
 from tests.test_mavlink_link import VEHICLE, free_udp_port
 
@@ -38,7 +37,7 @@ def shown_value(page, name: str) -> float | None:  # type: ignore[no-untyped-def
 
 
 @pytest.mark.timeout(300)
-def test_inspector_plots_a_live_field_and_asks_parameters_only_when_told(tmp_path):
+def test_inspector_plots_a_live_field_and_asks_parameters_only_when_told(tmp_path, browser):
     port = free_udp_port()
     capture = tmp_path / "received.jsonl"
     link = MavlinkLink(f"udpin:127.0.0.1:{port}", lost_after_s=3.0)
@@ -52,9 +51,7 @@ def test_inspector_plots_a_live_field_and_asks_parameters_only_when_told(tmp_pat
     try:
         wait_for(lambda: link.state().link_state == "ok", 60, "the vehicle's heartbeat")
         insp = dash.vehicle_panel.inspector
-        with sync_playwright() as p:
-            b = launch(p)
-            page = open_page(b, dash.url)
+        with opened_page(browser, dash.url) as page:  # the module's browser (conftest)
             page.get_by_text("MAVLink inspector").first.click()
             page.get_by_text("message types").first.wait_for()
             wait_for(lambda: "ATTITUDE" in insp.type_dd.options, 30, "ATTITUDE among the types")
@@ -87,7 +84,6 @@ def test_inspector_plots_a_live_field_and_asks_parameters_only_when_told(tmp_pat
             wait_for(lambda: len(asked()) == 1, 30, "PARAM_REQUEST_LIST at the vehicle")
             SCREENSHOTS.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(SCREENSHOTS / "inspector-live.png"))
-            b.close()
     finally:
         proc.kill()
         proc.wait(timeout=10)
@@ -96,7 +92,7 @@ def test_inspector_plots_a_live_field_and_asks_parameters_only_when_told(tmp_pat
 
 @pytest.mark.slow  # flies a simulation from the logged state
 @pytest.mark.timeout(300)
-def test_inspector_follows_the_replay_time_slider():
+def test_inspector_follows_the_replay_time_slider(browser):
     from stviz.mavlink.scoring import score_log, simulate_from
 
     log = load_log(DATA / "arducopter-3.3-pixhawk.bin", fields=True)
@@ -106,9 +102,7 @@ def test_inspector_follows_the_replay_time_slider():
     app = ReplayDashboard(log, "127.0.0.1", free_port(), speed=1.0, score=(scored, sims))
     app.start()
     try:
-        with sync_playwright() as p:
-            b = launch(p)
-            page = open_page(b, app.url, 1400, 1000)
+        with opened_page(browser, app.url, 1400, 1000) as page:
             page.get_by_role("button", name="Pause", exact=True).click()
             wait_for(lambda: not app.playing, 60, "pause")
             # the score of the flight and of the simulated controller, as the scoring computed them
@@ -136,6 +130,5 @@ def test_inspector_follows_the_replay_time_slider():
             page.get_by_text("491 of 491 parameters").first.wait_for()
             SCREENSHOTS.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(SCREENSHOTS / "inspector-replay.png"))
-            b.close()
     finally:
         app.stop()
