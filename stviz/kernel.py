@@ -165,8 +165,9 @@ if JIT_ACTIVE:
         return numba.njit(**_OPTIONS, no_cpython_wrapper=True)(func)
 
     def _kjit_inline(func: Any) -> Any:
-        # inlined into compiled callers: a call costs two atomic reference counts per array argument
-        return numba.njit(**_OPTIONS, inline="always")(func)
+        # compiled once, inlined by LLVM at each call site (alwaysinline): numba's own inliner
+        # would translate and type the body again at every call site, which costs compile time
+        return numba.njit(**_OPTIONS, forceinline=True, no_cpython_wrapper=True)(func)
 
 else:  # pragma: no cover - exercised with STVIZ_JIT=0
 

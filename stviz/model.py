@@ -35,7 +35,7 @@ from stviz._jit import JIT_ACTIVE, njit
 from stviz.fields import param
 
 
-def _njit_numpy_div(func: Any, inline: str = "never") -> Any:
+def _njit_numpy_div(func: Any, inline: str = "never", python: bool = True) -> Any:
     """``njit`` with numpy's float division semantics (x / 0 -> inf or nan, no zero check).
 
     For the hot array functions (derivative, integrate, mixing): numba's default
@@ -45,13 +45,23 @@ def _njit_numpy_div(func: Any, inline: str = "never") -> Any:
     zero for valid parameters and a finite state (n dt > 0, the norm of a unit
     quaternion, mass, inertia, arm, yaw coefficient > 0); a state gone NaN or
     infinite is what the simulation's divergence check reports.
-    ``inline="always"`` inlines the function into its compiled callers.
+    ``inline="always"`` has numba inline the function into its compiled callers
+    (it translates and types the body again at every call site: kept for small
+    helpers taking arrays); ``inline="llvm"`` compiles it once and has LLVM
+    inline it at every call site (``forceinline``): the same machine code for
+    the plant's float-tuple functions at a fraction of the compile time.
+    ``python=False``: called from compiled code only, no Python wrapper to build.
     """
     if not JIT_ACTIVE:
         return func
     import numba
 
-    return numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline=inline)(func)
+    options: dict[str, Any] = {"cache": True, "fastmath": False, "nogil": True, "error_model": "numpy"}
+    if inline == "llvm":
+        options["forceinline"] = True
+    else:
+        options["inline"] = inline
+    return numba.njit(**options, no_cpython_wrapper=not python)(func)
 
 
 # --- state layout -------------------------------------------------------------
@@ -184,7 +194,7 @@ def mix(
     return f
 
 
-@partial(_njit_numpy_div, inline="always")
+@partial(_njit_numpy_div, inline="llvm")
 def mix_values(
     thrust: float, tau_x: float, tau_y: float, tau_z: float, arm: float, d: float, fmax: float
 ) -> tuple[float, float, float, float]:
@@ -256,7 +266,7 @@ B_P = B_T1 + 3  #: vehicle parameters (``P_*``), PARAM_SIZE rows
 BLOCK_ROWS = B_P + PARAM_SIZE
 
 
-@partial(_njit_numpy_div, inline="always")
+@partial(_njit_numpy_div, inline="llvm", python=False)
 def _rhs(
     s: tuple[float, ...],
     fc: tuple[float, float, float, float],
@@ -314,7 +324,7 @@ def _rhs(
     )
 
 
-@partial(_njit_numpy_div, inline="always")
+@partial(_njit_numpy_div, inline="llvm", python=False)
 def _axpy(s: tuple[float, ...], h: float, k: tuple[float, ...]) -> tuple[float, ...]:
     """s + h k for 17-tuples."""
     return (
@@ -325,7 +335,7 @@ def _axpy(s: tuple[float, ...], h: float, k: tuple[float, ...]) -> tuple[float, 
     )  # fmt: skip
 
 
-@partial(_njit_numpy_div, inline="always")
+@partial(_njit_numpy_div, inline="llvm", python=False)
 def _rk4_combine(
     s: tuple[float, ...],
     h6: float,
