@@ -138,6 +138,7 @@ def test_reset_returns_to_the_initial_state(page, dash):
 
 def test_two_viewers_see_the_same_run(page, dash, browser):
     other = browser.new_page(viewport={"width": 1200, "height": 800})
+    other.set_default_timeout(90_000)  # its first click took 15-30 s here (software WebGL)
     other.goto(dash.url)
     other.get_by_text("Controller", exact=True).wait_for(timeout=60_000)
     select(other, "Speed", "2x")

@@ -159,7 +159,7 @@ class Classroom:
                 timer.start()
 
     def lock(self, client: viser.ClientHandle) -> None:
-        """Show ``client`` the controls disabled and the teacher's folders hidden."""
+        """Show ``client`` the controls and keyboard shortcuts disabled, the teacher's folders hidden."""
         if client.client_id not in self.server.get_clients():
             return
         gui = self.server.gui
@@ -169,6 +169,8 @@ class Classroom:
         for uuid, handle in list(gui._container_handle_from_uuid.items()):
             if getattr(handle, "label", None) in TEACHER_FOLDERS:  # the root container has none
                 send(_messages.GuiUpdateMessage(uuid, {"visible": False}))
+        for uuid in list(gui._command_handle_from_uuid):  # the teacher's keys: no hotkey on this page
+            send(_messages.CommandUpdateMessage(uuid, {"disabled": True}))
 
     def lock_all(self) -> None:
         """Lock every class page again (after the controls were rebuilt or re-enabled)."""

@@ -25,7 +25,7 @@ from stviz._jit import interpreted_active
 from stviz.app import scene as sc
 from stviz.app import warmup
 from stviz.app.classroom import Classroom, class_urls
-from stviz.app.lesson_panel import LessonPanel, add_shortcuts
+from stviz.app.lesson_panel import LessonPanel, add_shortcuts, fired_events
 from stviz.app.loop import (
     PLOT_COLUMNS,
     SPEEDS,
@@ -284,11 +284,10 @@ class Dashboard:
         self._recorded_s = 0.0
         self._last_t = 0.0
         self.frames_rendered = 0
+        self._events_seen: tuple[int, int] = (0, 0)  # (flight, timed events fired) the sliders show
         self._build_gui()
         self.lesson_panel = LessonPanel(self.server, self.loop, lesson, self._show_step) if lesson else None
-        # the keys only with a lesson: with viser's command hotkeys registered, a second page's
-        # first click on a dropdown hung in headless Chromium (tests/test_dashboard_browser.py)
-        self.shortcuts = add_shortcuts(self.server, self.loop, self.lesson_panel) if lesson else []
+        self.shortcuts = add_shortcuts(self.server, self.loop, self.lesson_panel)
         if self.lesson_panel is not None:
             self.lesson_panel.go(0)
         self._build_static_scene(preset)
@@ -728,10 +727,10 @@ class Dashboard:
                 self._trails[f.name] = self.server.scene.add_line_segments(
                     f"/trails/{f.name}", sc.segments(f.position[None, :]), color, thickness=0.04
                 )
-                self.server.scene.add_label(
-                    f"/vehicles/{f.name}/label", f.name,  # staggered: side by side they overlap
-                    position=(0.0, 0.0, (0.5 + 0.4 * i) * self.scale_sl.value), anchor="bottom-center",
-                )  # fmt: skip
+                k = self.scale_sl.value  # heights staggered: side by side the labels overlap
+                sc.add_vehicle_label(
+                    self.server.scene, f"/vehicles/{f.name}", f.name, color, (0.6 + 0.4 * i) * k, 0.15 * k
+                )
             self.legend_md.content = sc.legend_markdown(tuple(f.name for f in snap.flights))
             self._refresh_reference(snap.preset)
         self._version = snap.version
@@ -798,6 +797,7 @@ class Dashboard:
             if n % 10 == 0:
                 self._update_text(snap)
                 self._clear_stale_notice()
+                self._show_timed_events()
         if n % 20 == 5:  # 1 Hz, outside the atomic block: it filters whole traces
             self.diagnostics_panel.render()
         if self.vehicle_panel is not None:
@@ -878,6 +878,22 @@ class Dashboard:
             if f.divergence:
                 lines.append(f"| {f.name} | — | **{f.divergence}** | | | |")
         self.analysis_md.content = "\n".join(lines)
+
+    def _show_timed_events(self) -> None:
+        """When a timed event fires (a lesson's gust at 15 s), or a reset takes it back, its slider
+        shows the flight's value. Only then: a person's drag of that slider is never fought."""
+        sim = self.loop.flights[0].sim if self.loop.flights else None
+        if sim is None:
+            return
+        seen = (id(sim), fired_events(sim))
+        if seen != self._events_seen:
+            self._events_seen = seen
+            for key in {e.key for e in sim.start.events}:
+                h = self.sliders.get(key)
+                if h is not None:
+                    h.value = min(max(float(_get(sim.preset, key)), h.min), h.max)
+        if self.lesson_panel is not None:
+            self.lesson_panel.show_fired(sim)
 
     def _conditions_lines(self, preset: Preset) -> list[str]:
         """The gain-condition tables, recomputed only when the preset or the metrics window changes."""

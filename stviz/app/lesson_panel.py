@@ -29,6 +29,7 @@ class LessonPanel:
         """``show(step)``: make the dashboard's controls show the step's settings."""
         self.server, self.loop, self.lesson, self._show = server, loop, lesson, show
         self.index = -1
+        self._fired = 0
         gui = server.gui
         self.caption = gui.add_markdown("", order=-100.0)  # above everything: the class reads it
         with gui.add_folder("Lesson steps", order=-99.0):
@@ -50,20 +51,50 @@ class LessonPanel:
         if step.speed is not None:
             self.loop.post(SetSpeed(step.speed))
         n = len(self.lesson.steps)
-        events = ""
-        if step.preset.events:
-            at = ", ".join(f"{e.key} → {e.value:g} at t = {e.t:g} s" for e in step.preset.events)
-            events = f"\n\n_Timed events: {at}._"
-        self.caption.content = (
-            f"### {self.lesson.title}: step {index + 1} of {n}\n**{step.title}** · flying "
-            f"{', '.join(step.controllers)}\n\n{step.caption.strip()}{events}"
-        )
+        self._fired = 0
+        self.caption.content = self._caption(0)
         self.where.content = f"step {index + 1} of {n}: {step.title}"
         self._show(step)
 
+    def _caption(self, fired: int) -> str:
+        """The step's caption; its timed events listed, the first ``fired`` of them marked as flown."""
+        step, n = self.lesson.steps[self.index], len(self.lesson.steps)
+        events = ""
+        if step.preset.events:
+            at = ", ".join(
+                f"{e.key} → {e.value:g} at t = {e.t:g} s" + (" **(now in force)**" if i < fired else "")
+                for i, e in enumerate(sorted(step.preset.events, key=lambda e: e.t))
+            )
+            events = f"\n\n_Timed events: {at}._"
+        return (
+            f"### {self.lesson.title}: step {self.index + 1} of {n}\n**{step.title}** · flying "
+            f"{', '.join(step.controllers)}\n\n{step.caption.strip()}{events}"
+        )
+
+    def show_fired(self, sim: Any) -> None:
+        """Mark in the caption the step's timed events ``sim`` (the first flight) has flown."""
+        if self.index < 0 or sim.start.events != self.lesson.steps[self.index].preset.events:
+            return  # not (yet) the step's flight
+        fired = fired_events(sim)
+        if fired != self._fired:
+            self._fired = fired
+            self.caption.content = self._caption(fired)
+
+
+def fired_events(sim: Any) -> int:
+    """How many of the timed events of ``sim`` (a ``stviz.sim.Simulation``) it has flown so far."""
+    return sum(1 for e in sim.start.events if e.step(sim.period) < sim.k)
+
 
 def add_shortcuts(server: viser.ViserServer, loop: SimLoop, lesson: LessonPanel | None) -> list[Any]:
-    """The teacher's keys: space plays or pauses, R resets, the arrows step through the lesson."""
+    """The teacher's keys: space plays or pauses, R resets, the arrows step through the lesson.
+
+    viser's command hotkeys (also in its command palette, Ctrl+K). The page's handler (Mantine's
+    ``useHotkeys``) ignores keys typed in an input, text area or select, so typing a number or a
+    name never plays, pauses or resets; it cancels the key's default, so space on a focused
+    button does not also click it. In a classroom the class's triggers are dropped by the server
+    and its pages get the commands disabled (``Classroom.lock``).
+    """
 
     def toggle(event: Any) -> None:
         loop.post(Pause() if loop.playing else Play())
@@ -85,4 +116,4 @@ def add_shortcuts(server: viser.ViserServer, loop: SimLoop, lesson: LessonPanel 
     return cmds
 
 
-__all__ = ["LessonPanel", "add_shortcuts"]
+__all__ = ["LessonPanel", "add_shortcuts", "fired_events"]

@@ -33,7 +33,7 @@ def color_of(name: str) -> tuple[int, int, int]:
     return PLUGIN_COLORS[plugins.index(name) % len(PLUGIN_COLORS)] if name in plugins else (100, 100, 100)
 
 
-#: each controller's colour by name, for the legend (viser's text has no colour)
+#: each controller's colour by name, for the legend (beside a square of the colour itself)
 COLOR_NAMES: dict[str, str] = {
     "pd": "red", "super-twisting": "blue", "smc-sign": "orange", "smc-tanh": "green", "pid": "purple",
 }  # fmt: skip
@@ -99,6 +99,24 @@ def add_quadrotor(
     return frame
 
 
+def add_vehicle_label(
+    scene: viser.SceneApi, frame: str, text: str, color: tuple[int, int, int], height: float, size: float
+) -> None:
+    """``text`` ``height`` above the vehicle at ``frame``, on a stalk and a disc in its colour.
+
+    viser's labels are black on white (no colour option): the colour is the stalk from the
+    vehicle up to the label and the disc (``size`` across, world units) the label stands on.
+    """
+    stalk = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, height - size]]])
+    scene.add_line_segments(f"{frame}/label_stalk", stalk, color, thickness=0.12 * size)
+    disc = np.array([[0.0, 0.0, height - size / 2]])  # its top touches the label's bottom edge
+    # viser draws a point point_size in radius (a disc twice as wide, measured in a screenshot)
+    scene.add_point_cloud(f"{frame}/label_disc", disc, color, point_size=size / 2, point_shape="circle")
+    scene.add_label(
+        f"{frame}/label", text, position=(0.0, 0.0, height), anchor="bottom-center", font_screen_scale=1.4
+    )
+
+
 def segments(points: NDArray[np.float64]) -> NDArray[np.float64]:
     """Polyline (n, 3) -> line segments (n-1, 2, 3) for ``add_line_segments``."""
     pts = points[np.all(np.isfinite(points), axis=1)]
@@ -107,9 +125,16 @@ def segments(points: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.stack([pts[:-1], pts[1:]], axis=1)
 
 
+def swatch(rgb: tuple[int, int, int]) -> str:
+    """A square of colour ``rgb`` in Markdown (viser's Markdown passes inline HTML)."""
+    return f'<span style="color:{hex_color(rgb)}">■</span>'
+
+
 def legend_markdown(names: tuple[str, ...]) -> str:
     """One line naming each flown vehicle by its colour, and the other lines in the scene."""
-    flown = " · ".join(f"**{n}** {COLOR_NAMES.get(n) or hex_color(color_of(n))}" for n in names)
+    flown = " · ".join(
+        f"{swatch(color_of(n))} **{n}** {COLOR_NAMES.get(n) or hex_color(color_of(n))}" for n in names
+    )
     return f"{flown} · reference path black · predicted flight light blue"
 
 
