@@ -136,6 +136,7 @@ def test_a_lessons_timed_gust_shows_in_its_slider_and_caption_when_it_fires(brow
         wait_for(lambda: float(box.input_value()) == 0.2, 120, "the slider to show the gust")
         assert dash.loop.flights[0].sim.t >= 15.0
         page.get_by_text("(now in force)").first.wait_for()
+        page.keyboard.press("Space")  # paused, so that at 10x the gust does not fire again at once
         page.keyboard.press("r")  # reset: the gust is pending again
         wait_for(lambda: float(box.input_value()) == start, 60, "the slider back at the start value")
         page.get_by_text("(now in force)").first.wait_for(state="detached")
