@@ -304,7 +304,7 @@ def _divergence(s: tuple[float, ...], ref_x: float, ref_y: float, ref_z: float) 
     cos_tilt = 1.0 - 2.0 * (s[7] * s[7] + s[8] * s[8])
     if cos_tilt < _COS_MAX_TILT:
         return DIV_TILT
-    if max(abs(s[10]), abs(s[11]), abs(s[12])) > MAX_RATE:
+    if abs(s[10]) > MAX_RATE or abs(s[11]) > MAX_RATE or abs(s[12]) > MAX_RATE:
         return DIV_RATE
     dx, dy, dz = s[0] - ref_x, s[1] - ref_y, s[2] - ref_z
     if math.sqrt(dx * dx + dy * dy + dz * dz) > MAX_ERROR:
@@ -594,6 +594,30 @@ def _finish(acc: NDArray[np.float64], out: NDArray[np.float64]) -> None:
     out[M_MAX_ANGLE] = math.degrees(acc[_A_MAXANG])
 
 
+#: _fly's work array: the block (KB_ROWS rows), then LANES trace rows, then LANES x 2 metric sums
+_W_ROWS = KB_ROWS * LANES
+_W_ACC = _W_ROWS + LANES * ROW_SIZE
+_W_SIZE = _W_ACC + LANES * 2 * _A_SIZE
+
+
+@_kjit_inline
+def _row_of(W: NDArray[np.float64], lane: int) -> NDArray[np.float64]:
+    """The trace row (ROW_SIZE,) of ``lane``'s current instant in _fly's work array."""
+    return W[_W_ROWS + lane * ROW_SIZE : _W_ROWS + (lane + 1) * ROW_SIZE]
+
+
+@_kjit_inline
+def _acc_of(W: NDArray[np.float64], lane: int, axis: int) -> NDArray[np.float64]:
+    """The metric sums (_A_SIZE,) of ``lane``'s ``axis`` (0 x, 1 y) in _fly's work array."""
+    o = _W_ACC + (lane * 2 + axis) * _A_SIZE
+    return W[o : o + _A_SIZE]
+
+
+@_kjit_inline
+def _imin(a: int, b: int) -> int:
+    return a if a < b else b
+
+
 @_kjit
 def _fly(
     x: NDArray[np.float64],
@@ -645,17 +669,15 @@ def _fly(
     A vehicle stops at divergence; the row of the diverging period is its last.
     """
     n = x.shape[0]
-    B = np.zeros(KB_ROWS * LANES)
-    rows = np.empty((LANES, ROW_SIZE))
-    acc = np.empty((LANES, 2, _A_SIZE))
-    active = np.zeros(LANES, dtype=np.bool_)
-    lane_ctrl = np.zeros(LANES, dtype=np.int64)
+    # one allocation (each array shape or dtype allocated is a compile of its own): the block,
+    # then each lane's trace row of this instant, then each lane's metric sums per axis
+    B = np.zeros(_W_SIZE)
     with_trace = trace.shape[0] > 0
     with_metrics = metrics.shape[0] > 0
     start = metrics_from - 1e-12  # the window of stviz.analysis.axis_metrics
     last_w, last_t = wind.shape[1] - 1, tau.shape[1] - 1
     for b0 in range(0, n, LANES):
-        m = min(LANES, n - b0)
+        m = LANES if n - b0 > LANES else n - b0
         for ln in range(m):
             v = b0 + ln
             for i in range(STATE_SIZE):
@@ -670,20 +692,18 @@ def _fly(
                 B[(KB_CS + i) * LANES + ln] = cstate[v, i]
             for i in range(SIDE_SIZE):
                 B[(KB_SIDE + i) * LANES + ln] = M[v, i]
-            lane_ctrl[ln] = ctrl[v]
-            active[ln] = True
             steps_out[v] = n_steps
-            code_out[v] = DIV_NONE
-            _acc_reset(acc[ln, 0])
-            _acc_reset(acc[ln, 1])
+            code_out[v] = DIV_NONE  # the lane flies while its code is DIV_NONE
+            _acc_reset(_acc_of(B, ln, 0))
+            _acc_reset(_acc_of(B, ln, 1))
         live = m
         for j in range(n_steps):
             k = k0 + j
-            i0 = max(0, k - d0)
-            ja, jb = min(i0, last_w), min(i0 + 1, last_w)
-            ta, tb = min(i0, last_t), min(i0 + 1, last_t)
+            i0 = k - d0 if k > d0 else 0
+            ja, jb = _imin(i0, last_w), _imin(i0 + 1, last_w)
+            ta, tb = _imin(i0, last_t), _imin(i0 + 1, last_t)
             for ln in range(m):
-                if active[ln]:
+                if code_out[b0 + ln] == DIV_NONE:
                     wi, ti = wind_idx[b0 + ln], tau_idx[b0 + ln]
                     for i in range(3):
                         B[(B_W0 + i) * LANES + ln] = wind[wi, ja, i]
@@ -693,13 +713,13 @@ def _fly(
                     xs = lane_state(B, ln)
                     if M[b0 + ln, SIDE_ON] != 0.0:  # the controller sees a measured state
                         xs = measure(xs, M[b0 + ln], SS[b0 + ln], noise[noise_idx[b0 + ln]], k, period)
-                    _control_lane(B, ln, lane_ctrl[ln], k, period, rows[ln], xs)
+                    _control_lane(B, ln, ctrl[b0 + ln], k, period, _row_of(B, ln), xs)
             integrate_block(B, m, substeps, dt)
             for ln in range(m):
-                if not active[ln]:
-                    continue
                 v = b0 + ln
-                row = rows[ln]
+                if code_out[v] != DIV_NONE:
+                    continue
+                row = _row_of(B, ln)
                 code = _divergence(lane_state(B, ln), row[C_XREF], row[C_YREF], row[C_ZREF])
                 if with_trace:
                     for i in range(ROW_SIZE):
@@ -707,7 +727,7 @@ def _fly(
                 if with_metrics and row[C_T] >= start:
                     t_next = (k + 1) * period
                     _accumulate(
-                        acc[ln, 0],
+                        _acc_of(B, ln, 0),
                         row[C_T],
                         row[C_X] - row[C_XREF],
                         row[C_TAUY],
@@ -716,7 +736,7 @@ def _fly(
                         t_next,
                     )
                     _accumulate(
-                        acc[ln, 1],
+                        _acc_of(B, ln, 1),
                         row[C_T],
                         row[C_Y] - row[C_YREF],
                         row[C_TAUX],
@@ -727,7 +747,6 @@ def _fly(
                 if code != DIV_NONE:
                     steps_out[v] = j + 1
                     code_out[v] = code
-                    active[ln] = False
                     live -= 1
                     for i in range(STATE_SIZE):
                         x[v, i] = B[(B_X + i) * LANES + ln]
@@ -739,15 +758,14 @@ def _fly(
                 break
         for ln in range(m):
             v = b0 + ln
-            if active[ln]:
+            if code_out[v] == DIV_NONE:
                 for i in range(STATE_SIZE):
                     x[v, i] = B[(B_X + i) * LANES + ln]
                 for i in range(CSTATE_SIZE):
                     cstate[v, i] = B[(KB_CS + i) * LANES + ln]
             if with_metrics:
-                _finish(acc[ln, 0], metrics[v, 0])
-                _finish(acc[ln, 1], metrics[v, 1])
-            active[ln] = False
+                _finish(_acc_of(B, ln, 0), metrics[v, 0])
+                _finish(_acc_of(B, ln, 1), metrics[v, 1])
 
 
 # --- Python faces ---------------------------------------------------------------------
