@@ -729,7 +729,7 @@ class Dashboard:
                 )
                 k = self.scale_sl.value  # heights staggered: side by side the labels overlap
                 sc.add_vehicle_label(
-                    self.server.scene, f"/vehicles/{f.name}", f.name, color, (0.6 + 0.4 * i) * k, 0.15 * k
+                    self.server.scene, f"/vehicles/{f.name}", f.name, color, (0.6 + 0.6 * i) * k, 0.15 * k
                 )
             self.legend_md.content = sc.legend_markdown(tuple(f.name for f in snap.flights))
             self._refresh_reference(snap.preset)

@@ -113,7 +113,7 @@ def add_vehicle_label(
     # viser draws a point point_size in radius (a disc twice as wide, measured in a screenshot)
     scene.add_point_cloud(f"{frame}/label_disc", disc, color, point_size=size / 2, point_shape="circle")
     scene.add_label(
-        f"{frame}/label", text, position=(0.0, 0.0, height), anchor="bottom-center", font_screen_scale=1.4
+        f"{frame}/label", text, position=(0.0, 0.0, height), anchor="bottom-center", font_screen_scale=1.25
     )
 
 
