@@ -607,9 +607,9 @@ def _row_of(W: NDArray[np.float64], lane: int) -> NDArray[np.float64]:
 
 
 @_kjit_inline
-def _acc_of(W: NDArray[np.float64], lane: int, axis: int) -> NDArray[np.float64]:
-    """The metric sums (_A_SIZE,) of ``lane``'s ``axis`` (0 x, 1 y) in _fly's work array."""
-    o = _W_ACC + (lane * 2 + axis) * _A_SIZE
+def _acc_of(W: NDArray[np.float64], slot: int) -> NDArray[np.float64]:
+    """The metric sums (_A_SIZE,) of ``slot`` = 2 lane + axis (0 x, 1 y) in _fly's work array."""
+    o = _W_ACC + slot * _A_SIZE
     return W[o : o + _A_SIZE]
 
 
@@ -694,8 +694,8 @@ def _fly(
                 B[(KB_SIDE + i) * LANES + ln] = M[v, i]
             steps_out[v] = n_steps
             code_out[v] = DIV_NONE  # the lane flies while its code is DIV_NONE
-            _acc_reset(_acc_of(B, ln, 0))
-            _acc_reset(_acc_of(B, ln, 1))
+            _acc_reset(_acc_of(B, 2 * ln))
+            _acc_reset(_acc_of(B, 2 * ln + 1))
         live = m
         for j in range(n_steps):
             k = k0 + j
@@ -727,7 +727,7 @@ def _fly(
                 if with_metrics and row[C_T] >= start:
                     t_next = (k + 1) * period
                     _accumulate(
-                        _acc_of(B, ln, 0),
+                        _acc_of(B, 2 * ln),
                         row[C_T],
                         row[C_X] - row[C_XREF],
                         row[C_TAUY],
@@ -736,7 +736,7 @@ def _fly(
                         t_next,
                     )
                     _accumulate(
-                        _acc_of(B, ln, 1),
+                        _acc_of(B, 2 * ln + 1),
                         row[C_T],
                         row[C_Y] - row[C_YREF],
                         row[C_TAUX],
@@ -764,8 +764,117 @@ def _fly(
                 for i in range(CSTATE_SIZE):
                     cstate[v, i] = B[(KB_CS + i) * LANES + ln]
             if with_metrics:
-                _finish(_acc_of(B, ln, 0), metrics[v, 0])
-                _finish(_acc_of(B, ln, 1), metrics[v, 1])
+                _finish(_acc_of(B, 2 * ln), metrics[v, 0])
+                _finish(_acc_of(B, 2 * ln + 1), metrics[v, 1])
+
+
+# --- the first compile, in two processes --------------------------------------------
+#: ``STVIZ_COMPILE_PROCESSES=1`` compiles a cold kernel in this process alone
+COMPILE_PROCESSES_ENV = "STVIZ_COMPILE_PROCESSES"
+_HELPER_PART = (
+    "integrate_block",
+    "measure",
+    "_divergence",
+    "_accumulate",
+    "_finish",
+    "_acc_reset",
+    "_row_of",
+    "_acc_of",
+    "_imin",
+)
+_MAIN_PART = ("_control_lane",)
+
+
+def _part_signatures() -> dict[str, tuple[Any, ...]]:
+    """The argument types :func:`_fly` calls each of its compiled pieces with (one specialisation each)."""
+    from numba import types as nt
+
+    f8, i8 = nt.float64, nt.int64
+    a1, a2, s17 = nt.Array(f8, 1, "C"), nt.Array(f8, 2, "C"), nt.UniTuple(f8, STATE_SIZE)
+    return {
+        "integrate_block": (a1, i8, i8, f8),
+        "_divergence": (s17, f8, f8, f8),
+        "_accumulate": (a1, f8, f8, f8, f8, f8, f8),
+        "_finish": (a1, a1),
+        "_acc_reset": (a1,),
+        "_row_of": (a1, i8),
+        "_acc_of": (a1, i8),
+        "_imin": (i8, i8),
+        "measure": (s17, a1, a1, a2, i8, f8),
+        "_control_lane": (a1, i8, i8, i8, f8, a1, s17),
+    }
+
+
+def _compile_part(names: Sequence[str]) -> None:
+    """Compile the named pieces of the loop (into numba's cache) with the types :func:`_fly` calls them with."""
+    sigs = _part_signatures()
+    for name in names:
+        piece = globals()[name]
+        if hasattr(piece, "compile"):  # not while stviz._jit.run_interpreted has swapped it out
+            piece.compile(sigs[name])
+
+
+def _compile_cold() -> None:
+    """Compile a cold kernel with two processes: the plant and the loop's helpers in a second one.
+
+    This process compiles the controller (the laws and the reference) while a helper process
+    compiles the plant (:func:`stviz.model.integrate_block`), the sensors' measurement and the
+    loop's small helpers into numba's cache; then :func:`_fly` compiles here, loading the helper's
+    pieces from the cache. Nothing happens with a warm cache, one usable core or
+    ``STVIZ_COMPILE_PROCESSES=1``; if the helper fails, this process compiles what it lacks.
+    """
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from stviz._jit import kernel_cache_is_cold
+
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    if cores < 2 or os.environ.get(COMPILE_PROCESSES_ENV, "").strip() == "1" or not kernel_cache_is_cold():
+        return
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parent.parent)  # this stviz, whether installed or not
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    code = f"import stviz.kernel as K; K._compile_part({_HELPER_PART!r})"
+    try:
+        helper = subprocess.Popen(
+            [sys.executable, "-c", code],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    except OSError:
+        return
+    try:
+        _compile_part(_MAIN_PART)
+        helper.wait(timeout=600)
+    except BaseException:
+        helper.kill()
+        helper.wait()
+        raise
+
+
+if JIT_ACTIVE:
+    import threading
+
+    _FIRST_COMPILE = threading.Lock()
+    _compile_for_args = _fly._compile_for_args
+
+    def _first_compile(*args: Any, **kws: Any) -> Any:
+        # numba calls this when no compiled specialisation matches: the first call after install
+        with _FIRST_COMPILE:
+            if _fly._compile_for_args is _first_compile:
+                try:
+                    _compile_cold()
+                finally:
+                    _fly._compile_for_args = _compile_for_args
+        return _compile_for_args(*args, **kws)
+
+    _fly._compile_for_args = _first_compile
 
 
 # --- Python faces ---------------------------------------------------------------------

@@ -339,3 +339,58 @@ def test_every_path_shares_one_compiled_loop():
     with pytest.raises(ValueError, match="x must be a writable"):
         K.control_step(x[::2], np.zeros(2), 1, g, preset.vehicle.as_array(), batch.ref[0], 0, 0.01, 10,
                        0.001, z, z, z, z, row)  # fmt: skip
+
+
+_COLD_FIRST_CALLS = r"""
+import json, sys
+from stviz import kernel as K
+from stviz.presets import load_preset
+from stviz.sim import Simulation
+p = load_preset("paper-sim", ["sim.duration=0.5"])
+sim = Simulation(p, "super-twisting")
+sim.run()
+batch = K.batch_from_preset(p, "all", seeds=[1, 2]).run()
+out = {}
+for name in K._HELPER_PART + K._MAIN_PART + ("_fly",):
+    d = getattr(K, name)
+    out[name] = [len(d.signatures), sum(d.stats.cache_hits.values())]
+out["x"] = sim.x.tolist()
+out["metrics"] = batch.metrics.tolist()
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("processes", ["2", "1"])
+def test_a_cold_kernel_compiles_in_two_processes(tmp_path, processes):
+    """With an empty numba cache the helper process compiles the plant and the loop's helpers, this
+    process loads them from the cache: one specialisation each, and the same flights as one process."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    if not hasattr(K._fly, "signatures"):
+        pytest.skip("interpreted (STVIZ_JIT=0)")
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one usable core: the kernel compiles in one process")
+    root = str(Path(K.__file__).resolve().parent.parent)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), PYTHONPATH=root)
+    env[K.COMPILE_PROCESSES_ENV] = processes
+    proc = subprocess.run([sys.executable, "-c", _COLD_FIRST_CALLS], capture_output=True, text=True, env=env,
+                          cwd=root, timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    for name in K._HELPER_PART + K._MAIN_PART + ("_fly",):
+        n_sigs, hits = out[name]
+        assert n_sigs == 1, (name, n_sigs)
+        # in two processes the helper's pieces come from the cache the helper filled, nothing else does
+        assert hits == (1 if processes == "2" and name in K._HELPER_PART else 0), (name, hits)
+    preset = load_preset("paper-sim", ["sim.duration=0.5"])
+    sim = Simulation(preset, "super-twisting")
+    sim.run()
+    assert out["x"] == sim.x.tolist()
+    np.testing.assert_array_equal(
+        np.array(out["metrics"]), K.batch_from_preset(preset, "all", seeds=[1, 2]).run().metrics
+    )
