@@ -10,13 +10,12 @@ import time
 import numpy as np
 import pytest
 from PIL import Image
-from playwright.sync_api import sync_playwright
 
 from stviz import sim as S
 from stviz.app.dashboard import Dashboard
 from stviz.app.loop import LoadPreset
 from stviz.presets import load_preset
-from tests.browser import SCREENSHOTS, dismiss_webgl_notice, free_port, launch, select, set_slider, wait_for
+from tests.browser import SCREENSHOTS, dismiss_webgl_notice, free_port, select, set_slider, wait_for
 from tests.conftest import run_cli
 
 #: seconds or more each (a browser, a subprocess, a long flight): not in the fast subset
@@ -33,15 +32,7 @@ def dash():
 
 
 @pytest.fixture(scope="module")
-def browser():
-    with sync_playwright() as p:
-        b = launch(p)
-        yield b
-        b.close()
-
-
-@pytest.fixture(scope="module")
-def page(browser, dash):
+def page(browser, dash):  # conftest's browser
     """One page for the module, as a user keeps one tab open: a page load (~10 s here) is paid once, not
     per test; the first test checks it. The tests share the run as they share ``dash``: each puts the
     speed and Compare mode back."""
