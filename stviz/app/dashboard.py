@@ -1086,6 +1086,8 @@ def serve(
             warm.stop()
         raise
     dash.warmup = warm
+    if warm is not None:
+        dash.server.on_client_connect(lambda _client: warm.page_seen.set())
     made.append(dash)
     what = f"lesson {lesson.name}" if lesson else f"preset {preset.name}"
     banner = f"stviz dashboard on {dash.url}  ({what}; Ctrl-C stops)"

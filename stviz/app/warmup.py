@@ -3,8 +3,9 @@
 The first ``stviz serve`` after install has no compiled kernel in numba's cache, and compiling
 it takes longer than a class waits. So the dashboard swaps every compiled function for its
 Python body (``stviz._jit.run_interpreted``: the same source, bit for bit the same arithmetic,
-about a millisecond per control period), opens its page and flies at once, and starts
-``python -m stviz.app.warmup`` at low priority. That process flies what the dashboard flies
+about a millisecond per control period; tests/test_warmup.py), opens its page and flies at
+once, and, a few seconds after the first page connected, starts ``python -m stviz.app.warmup``
+at the lowest priority. That process flies what the dashboard flies
 (every controller on both engines, a preview, the gain-condition analysis) compiled, which
 fills numba's cache, and writes the signatures it compiled. The dashboard then loads them from
 the cache in a background thread and swaps the compiled functions back
@@ -26,6 +27,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from stviz import _jit
+
+#: the warm-up process waits this long at most for a first page to connect, then starts ...
+PAGE_WAIT_S = 10.0
+#: ... this long after it: the two cores are the page's while it draws its first frame
+PAGE_SETTLE_S = 3.0
 
 
 def needed() -> bool:
@@ -54,22 +60,37 @@ class KernelWarmup:
         self.started_at = 0.0
         self.compiling = False  #: a warm-up process fills the cache (else it is only loaded)
         self.ready = threading.Event()
+        #: set when a page connects: the warm-up process starts a moment after (``PAGE_SETTLE_S``)
+        self.page_seen = threading.Event()
 
     def start(self) -> None:
         self.started_at = time.perf_counter()
         self.compiling = _jit.kernel_cache_is_cold()
         _jit.run_interpreted()
         sigs = self._dir / "signatures.pkl"
-        if self.compiling:
-            cmd = [sys.executable, "-m", "stviz.app.warmup", str(sigs), *self._source]
-            self._proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        else:  # cached: only the loading is left, done here in the background
+        if not self.compiling:  # cached: only the loading is left, done here in the background
             sigs = _jit.signatures_path()
         threading.Thread(target=self._wait, args=(sigs,), daemon=True, name="stviz-warmup").start()
 
+    def _compile_elsewhere(self, sigs: Path) -> None:
+        """Start the warm-up process once the first page has had time to draw (or no page came)."""
+        self.page_seen.wait(PAGE_WAIT_S)
+        if self._stopped.wait(PAGE_SETTLE_S):
+            return
+        cmd = [sys.executable, "-m", "stviz.app.warmup", str(sigs), *self._source]
+        self._proc = subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+        )
+        if self._stopped.is_set():  # stop() ran while it was starting
+            self.stop()
+
     def _wait(self, sigs: Path) -> None:
         problem = None
-        if self._proc is not None:
+        if self.compiling:
+            self._compile_elsewhere(sigs)
+            if self._proc is None:  # stopped before it began
+                shutil.rmtree(self._dir, ignore_errors=True)
+                return
             _, err = self._proc.communicate()
             if self._stopped.is_set():
                 shutil.rmtree(self._dir, ignore_errors=True)
@@ -144,7 +165,7 @@ def main(argv: Sequence[str]) -> int:
         print("usage: python -m stviz.app.warmup SIGNATURES [--preset P | --lesson L]", file=sys.stderr)
         return 2
     if hasattr(os, "nice"):
-        os.nice(10)  # after the browser and the interpreted dashboard: they draw the first frame
+        os.nice(19)  # after the browser and the interpreted dashboard, which fly meanwhile
     out, rest = argv[0], list(argv[1:])
     preset = rest[rest.index("--preset") + 1] if "--preset" in rest else None
     lesson = rest[rest.index("--lesson") + 1] if "--lesson" in rest else None
