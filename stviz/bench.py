@@ -7,7 +7,9 @@ machine code already loaded):
   numba cache (``NUMBA_CACHE_DIR`` set to a new directory): the first control
   step (``stviz.kernel.control_step``, what ``stviz run`` and the dashboard
   step), the first whole run (``simulate``) and the first batch (``run_batch``).
-  All three fly one compiled loop (``stviz.kernel._fly``): the first compiles it.
+  All three fly one compiled loop (``stviz.kernel._fly``): the first compiles it,
+  with a helper process compiling the plant meanwhile when two cores are usable
+  (``STVIZ_COMPILE_PROCESSES=1``: one process).
 - ``single_run_ms``: one 35 s ``paper-sim`` run through ``stviz.kernel.run_preset``,
   median of several per controller, the slowest controller's median;
   ``realtime_factor`` = 35 s / that.
@@ -275,7 +277,8 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
         out["compile_parts_s"] = {k: fresh[k] for k in ("control_step_s", "simulate_s", "run_batch_s")}
         notes["compile_s"] = (
             "fresh process, empty numba cache: first control_step + simulate + run_batch "
-            "(all three fly the one compiled loop, so the first call compiles it and the others reuse it)"
+            "(all three fly the one compiled loop, so the first call compiles it and the others reuse it; "
+            f"{os.environ.get('STVIZ_COMPILE_PROCESSES', '').strip() or 'up to 2'} compile process(es))"
         )
     else:
         out["compile_s"] = warmup

@@ -769,7 +769,8 @@ def _fly(
 
 
 # --- the first compile, in two processes --------------------------------------------
-#: ``STVIZ_COMPILE_PROCESSES=1`` compiles a cold kernel in this process alone
+#: ``STVIZ_COMPILE_PROCESSES``: 1 compiles a cold kernel in this process alone, 2 with a helper
+#: process whatever the load; unset: with the helper when a core is idle
 COMPILE_PROCESSES_ENV = "STVIZ_COMPILE_PROCESSES"
 _HELPER_PART = (
     "integrate_block",
@@ -814,14 +815,24 @@ def _compile_part(names: Sequence[str]) -> None:
             piece.compile(sigs[name])
 
 
+def _busy_cores() -> float:
+    """The 1-minute load average (0 where unknown)."""
+    try:
+        return os.getloadavg()[0]
+    except (AttributeError, OSError):  # pragma: no cover - not Unix
+        return 0.0
+
+
 def _compile_cold() -> None:
     """Compile a cold kernel with two processes: the plant and the loop's helpers in a second one.
 
     This process compiles the controller (the laws and the reference) while a helper process
     compiles the plant (:func:`stviz.model.integrate_block`), the sensors' measurement and the
     loop's small helpers into numba's cache; then :func:`_fly` compiles here, loading the helper's
-    pieces from the cache. Nothing happens with a warm cache, one usable core or
-    ``STVIZ_COMPILE_PROCESSES=1``; if the helper fails, this process compiles what it lacks.
+    pieces from the cache. Only when a core is idle (1-minute load average at most the usable
+    cores less one; ``STVIZ_COMPILE_PROCESSES=2`` uses the helper anyway, ``=1`` never): on a
+    busy machine the helper only shares this process's core and adds its start-up. Nothing
+    happens with a warm cache; if the helper fails, this process compiles what it lacks.
     """
     import subprocess
     import sys
@@ -833,8 +844,11 @@ def _compile_cold() -> None:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cores = os.cpu_count() or 1
-    if cores < 2 or os.environ.get(COMPILE_PROCESSES_ENV, "").strip() == "1" or not kernel_cache_is_cold():
+    asked = os.environ.get(COMPILE_PROCESSES_ENV, "").strip()
+    if asked == "1" or cores < 2 or not kernel_cache_is_cold():
         return
+    if asked != "2" and _busy_cores() > cores - 1:
+        return  # no idle core: the helper would only take this process's share and add its start-up
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parent.parent)  # this stviz, whether installed or not
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
