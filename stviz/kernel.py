@@ -22,7 +22,8 @@ side, which the compiler turns into SIMD across vehicles. A lane gives the same
 bits alone or with others beside it (no fused multiply-add: no fastmath), so a
 vehicle in a batch flies exactly as it does alone. :func:`run_batch` runs
 chunks of whole blocks on a thread pool; the compiled loop releases the GIL.
-One compiled loop also means one compile on first run.
+One compiled loop also means one compile on first run; with a cold cache and an
+idle core a helper process compiles the plant meanwhile (:func:`_compile_cold`).
 
 Packed layouts (indices are module constants): the gains vector ``G_*``
 (:func:`pack_gains`), the reference vector ``R_*`` (:func:`pack_reference`), the
