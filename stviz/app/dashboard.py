@@ -765,7 +765,7 @@ class Dashboard:
             time.sleep(max(0.0, period - (time.perf_counter() - t0)))
 
     def render(self, n: int) -> None:
-        """Draw one frame: poses every frame, trails and plots at 5 Hz, text at 2 Hz."""
+        """Draw one frame: poses every frame, trails and plots at 5 Hz, text at 2 Hz (10 Hz for the first 2 s)."""
         snap = self.loop.snapshot()
         if snap.version != self._version:
             self._rebuild_vehicles()
@@ -794,7 +794,7 @@ class Dashboard:
                     if f.name in self._trails and len(f.trail) > 1:
                         self._trails[f.name].points = sc.segments(f.trail)
                 self._update_plots(snap)
-            if n % 10 == 0:
+            if n % 10 == 0 or (n < 2 * RENDER_HZ and n % 2 == 0):  # the first 2 s at 10 Hz: the first frame
                 self._update_text(snap)
                 self._clear_stale_notice()
                 self._show_timed_events()
