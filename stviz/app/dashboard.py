@@ -1003,7 +1003,8 @@ def run_until_stopped(app: Any, banner: str) -> int:
     """Start ``app`` (``start()``/``stop()``), print ``banner``, serve until Ctrl-C or SIGTERM.
 
     SIGTERM is turned into KeyboardInterrupt, so both stop the same way: the
-    loop threads end, the server closes and the port is free again.
+    loop threads end, the server closes and the port is free again. SIGINT stops it even
+    when started with SIGINT ignored (a shell's ``stviz serve &``), so ``kill -INT`` works.
     """
     import signal
 
@@ -1012,6 +1013,7 @@ def run_until_stopped(app: Any, banner: str) -> int:
 
     with contextlib.suppress(ValueError):  # not the main thread: no signal handler
         signal.signal(signal.SIGTERM, on_term)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         app.start()
         print(banner, flush=True)
