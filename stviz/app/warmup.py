@@ -28,7 +28,8 @@ from pathlib import Path
 
 from stviz import _jit
 
-#: the warm-up process waits this long at most for a first page to connect, then starts ...
+#: the warm-up (the compiling process, or loading what is cached) waits this long at most
+#: for a first page to connect, then starts ...
 PAGE_WAIT_S = 10.0
 #: ... this long after it: the two cores are the page's while it draws its first frame
 PAGE_SETTLE_S = 3.0
@@ -73,10 +74,6 @@ class KernelWarmup:
         threading.Thread(target=self._wait, args=(sigs,), daemon=True, name="stviz-warmup").start()
 
     def _compile_elsewhere(self, sigs: Path) -> None:
-        """Start the warm-up process once the first page has had time to draw (or no page came)."""
-        self.page_seen.wait(PAGE_WAIT_S)
-        if self._stopped.wait(PAGE_SETTLE_S):
-            return
         cmd = [sys.executable, "-m", "stviz.app.warmup", str(sigs), *self._source]
         self._proc = subprocess.Popen(
             cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
@@ -86,11 +83,15 @@ class KernelWarmup:
 
     def _wait(self, sigs: Path) -> None:
         problem = None
+        # compiling, or loading (a second of this process's interpreter), once the first page
+        # has had time to draw its first frame (or no page came)
+        self.page_seen.wait(PAGE_WAIT_S)
+        if self._stopped.wait(PAGE_SETTLE_S):
+            shutil.rmtree(self._dir, ignore_errors=True)
+            return
         if self.compiling:
             self._compile_elsewhere(sigs)
-            if self._proc is None:  # stopped before it began
-                shutil.rmtree(self._dir, ignore_errors=True)
-                return
+            assert self._proc is not None
             _, err = self._proc.communicate()
             if self._stopped.is_set():
                 shutil.rmtree(self._dir, ignore_errors=True)
