@@ -87,9 +87,25 @@ def wait_for(cond: Callable[[], object], timeout: float = 30.0, what: str = "con
     raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
 
 
-def select(page, label: str, option: str) -> None:  # type: ignore[no-untyped-def]
-    page.get_by_label(label, exact=True).click()
-    page.get_by_role("option", name=option, exact=True).click()
+def select(page, label: str, option: str, attempts: int = 4) -> None:  # type: ignore[no-untyped-def]
+    """Pick ``option`` in the dropdown labelled ``label``.
+
+    A click that lands while the page is still busy (software WebGL) can leave the list closed:
+    then it is clicked again, up to ``attempts`` times, and the last try fails as one would.
+    """
+    box = page.get_by_label(label, exact=True)
+    choice = page.get_by_role("option", name=option, exact=True)
+    for _ in range(attempts - 1):
+        box.click()
+        try:
+            choice.wait_for(timeout=20_000)
+        except Exception:  # the list did not open: close whatever is open and click again
+            page.keyboard.press("Escape")
+            continue
+        choice.click()
+        return
+    box.click()
+    choice.click()
 
 
 def number_input_of(page, label: str):  # type: ignore[no-untyped-def]
