@@ -163,3 +163,29 @@ def test_public_bind_warns():
         warn_if_public("0.0.0.0")
         warn_if_public("127.0.0.1")
     assert buf.getvalue().count("warning") == 1 and "0.0.0.0" in buf.getvalue()
+
+
+def test_serve_stops_on_sigint_even_when_started_with_sigint_ignored():
+    """A non-interactive shell's ``stviz serve &`` starts it with SIGINT ignored: kill -INT still stops it."""
+    port = free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stviz", "serve", "--port", str(port)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    try:
+        assert proc.stdout is not None
+        end = time.monotonic() + 90
+        while time.monotonic() < end:  # our banner: ready, signals handled (viser's comes earlier)
+            line = proc.stdout.readline()
+            if line.startswith("stviz ") and "http://" in line:
+                break
+            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert port_is_free(port)
