@@ -20,13 +20,16 @@ from tests.conftest import SHARED, run_cli
 pytestmark = pytest.mark.slow
 
 
-def start(*args: str) -> tuple[subprocess.Popen[str], str]:
+def start(*args: str, sigint_ignored: bool = False) -> tuple[subprocess.Popen[str], str]:
+    """``stviz ARGS`` as a process, once its banner says it is ready; ``sigint_ignored``: started
+    as a non-interactive shell's ``cmd &`` starts it, with SIGINT ignored."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "stviz", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env=dict(os.environ),
+        preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if sigint_ignored else None,
     )
     end = time.monotonic() + 90
     assert proc.stdout is not None
@@ -168,21 +171,8 @@ def test_public_bind_warns():
 def test_serve_stops_on_sigint_even_when_started_with_sigint_ignored():
     """A non-interactive shell's ``stviz serve &`` starts it with SIGINT ignored: kill -INT still stops it."""
     port = free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "stviz", "serve", "--port", str(port)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
-    )
+    proc, _ = start("serve", "--port", str(port), sigint_ignored=True)
     try:
-        assert proc.stdout is not None
-        end = time.monotonic() + 90
-        while time.monotonic() < end:  # our banner: ready, signals handled (viser's comes earlier)
-            line = proc.stdout.readline()
-            if line.startswith("stviz ") and "http://" in line:
-                break
-            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0
     finally:
