@@ -60,7 +60,6 @@ class KernelWarmup:
         self._stopped = threading.Event()
         self.started_at = 0.0
         self.compiling = False  #: a warm-up process fills the cache (else it is only loaded)
-        self.ready = threading.Event()
         #: set when a page connects: the warm-up process starts a moment after (``PAGE_SETTLE_S``)
         self.page_seen = threading.Event()
 
@@ -110,7 +109,6 @@ class KernelWarmup:
         if problem is None and self._proc is not None:
             remember_signatures()  # the next start loads these at once
         shutil.rmtree(self._dir, ignore_errors=True)
-        self.ready.set()
         self._on_ready(time.perf_counter() - self.started_at, problem)
 
     def stop(self) -> None:
