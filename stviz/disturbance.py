@@ -266,62 +266,55 @@ def _draw_dryden(
     """Dryden winds (S, n, 3) m/s of ``seeds``: ``speed *`` :func:`wind_shape`, many seeds at once.
 
     Per seed, one ``standard_normal`` call draws what :func:`_dryden_unit` draws in
-    six (a Generator's normals do not depend on how the calls split them); each
-    axis filters every seed's row in one ``lfilter`` call, and the mixing into
-    the wind frame is wind_shape's, elementwise in the same order.
+    six (a Generator's normals do not depend on how the calls split them), the
+    filters' initial states are its ``@`` products, and one compiled pass
+    (``stviz._dryden.dryden_winds``: lfilter's recurrence, the divide by sigma and
+    the mixing into the wind frame, in their operations and order) writes its wind.
     """
-    from scipy import signal  # imported here: it costs ~0.3 s and only Dryden needs it
+    from stviz._dryden import dryden_winds  # compiled on the first Dryden batch only
 
     n = times.size
     dt = float(times[1] - times[0]) if n > 1 else 0.01
     airspeed = 5.0  # _dryden_unit's default
     ls = spec.length_scale
     filters = [_dryden_filter(axis, s / airspeed, dt) for axis, s in enumerate((ls, ls, ls / 4.0))]
-    spans, at = [], 0
-    for _, _, state_sqrt, _ in filters:  # the order _dryden_unit draws them in
+    coef = np.zeros((3, 2, 3))
+    spans, at, zat = [], 0, 0
+    for axis, (b, a, state_sqrt, _) in enumerate(filters):  # the order _dryden_unit draws them in
         k = state_sqrt.shape[1]
-        spans.append((at, at + k, at + k + n))
-        at += k + n
+        assert b.size == a.size == k + 1 == (2 if axis == 0 else 3)  # the orders dryden_winds runs
+        coef[axis, 0, : k + 1], coef[axis, 1, : k + 1] = b, a
+        spans.append((at, at + k, zat))
+        at, zat = at + k + n, zat + k
+    starts = np.array([x0 for _, x0, _ in spans], dtype=np.int64)
+    sigma = np.array([f[3] for f in filters])
     d = math.radians(spec.direction_deg)
     along = np.array([math.cos(d), math.sin(d), 0.0])
-    frame = (along, np.array([-along[1], along[0], 0.0]), np.array([0.0, 0.0, 1.0]))
+    frame = np.array([along, [-along[1], along[0], 0.0], [0.0, 0.0, 1.0]])  # as wind_shape
     out = np.empty((len(seeds), n, 3))
 
-    def chunk(a: int) -> None:
-        m = min(len(seeds), a + _DRAW_CHUNK) - a
-        noise = np.empty((m, at))
+    def chunk(first: int) -> None:
+        m = min(len(seeds), first + _DRAW_CHUNK) - first
+        noise, zi = np.empty((m, at)), np.empty((m, zat))
         for j in range(m):
-            np.random.default_rng(seeds[a + j]).standard_normal(out=noise[j])
-        turb = []
-        for (b_f, a_f, state_sqrt, sigma), (z0, x0, x1) in zip(filters, spans, strict=True):
-            zi = np.stack([state_sqrt @ noise[j, z0:x0].copy() for j in range(m)])
-            y, _ = signal.lfilter(b_f, a_f, noise[:, x0:x1], axis=-1, zi=zi)
-            turb.append(np.divide(y, sigma, out=y))
-        # wind_shape's speed * (along + turbulence * (t0 along + t1 lateral + t2 up)), per component
-        # (long rows for numpy; the same operations on the same operands, left to right)
-        v, w = np.empty((m, n)), np.empty((m, n))
-        for c in range(3):
-            np.multiply(turb[0], frame[0][c], out=v)
-            np.multiply(turb[1], frame[1][c], out=w)
-            np.add(v, w, out=v)
-            np.multiply(turb[2], frame[2][c], out=w)
-            np.add(v, w, out=v)
-            np.multiply(v, spec.turbulence, out=v)
-            np.add(v, along[c], out=v)
-            np.multiply(v, spec.speed, out=v)
-            out[a : a + m, :, c] = v
+            np.random.default_rng(seeds[first + j]).standard_normal(out=noise[j])
+            for (_, _, state_sqrt, _), (z0, x0, zk) in zip(filters, spans, strict=True):
+                zi[j, zk : zk + x0 - z0] = state_sqrt @ noise[j, z0:x0].copy()  # as _dryden_unit
+        dryden_winds(
+            noise, starts, zi, coef, sigma, frame, spec.turbulence, spec.speed, out[first : first + m]
+        )
 
-    starts = range(0, len(seeds), _DRAW_CHUNK)
-    if threads <= 1 or len(starts) < 2:
-        for a in starts:
-            chunk(a)
+    starts_of_chunks = range(0, len(seeds), _DRAW_CHUNK)
+    if threads <= 1 or len(starts_of_chunks) < 2:
+        for first in starts_of_chunks:
+            chunk(first)
     else:
         from concurrent.futures import ThreadPoolExecutor
 
         with ThreadPoolExecutor(
-            max_workers=min(threads, len(starts)), thread_name_prefix="stviz-wind"
+            max_workers=min(threads, len(starts_of_chunks)), thread_name_prefix="stviz-wind"
         ) as pool:
-            list(pool.map(chunk, starts))
+            list(pool.map(chunk, starts_of_chunks))
     return out
 
 

@@ -177,3 +177,60 @@ def test_a_kept_read_only_wind_flies_as_a_fresh_copy_without_a_second_compile():
     assert np.array_equal(again.metrics, fresh.metrics, equal_nan=True)
     assert np.array_equal(again.final_state, fresh.final_state)
     assert len(getattr(K._fly, "signatures", ())) == compiled  # read-only flies the same specialisation
+
+
+@pytest.mark.parametrize(
+    "spec, duration, period",
+    [
+        (WindSpec(model="dryden", speed=3.0, turbulence=0.0), 5.0, 0.01),  # no gusts: the mean wind
+        (WindSpec(model="dryden", speed=4.0, direction_deg=90.0, length_scale=0.5), 0.005, 0.01),  # n = 3
+        (
+            WindSpec(model="dryden", speed=50.0, direction_deg=180.0, turbulence=5.0, length_scale=1e5),
+            0.3,
+            0.001,
+        ),
+        (WindSpec(model="dryden", speed=2.0, direction_deg=-270.0), 0.0, 0.05),  # n = 2
+    ],
+)
+def test_the_compiled_pass_and_its_python_body_both_draw_the_readable_winds(
+    spec, duration, period, monkeypatch
+):
+    """The compiled filter-and-mix pass, and the same function run as Python (what ``STVIZ_JIT=0``
+    runs), give wind_shape's bits: the extremes of direction, turbulence, length scale and length."""
+    from stviz import _dryden
+    from stviz.disturbance import clear_wind_cache, wind_draws
+
+    seeds = [7, 0, 2**63 - 1, *range(30, 41)]
+    want = _one_by_one(spec, duration, period, seeds)
+    clear_wind_cache()
+    got = wind_draws(spec, duration, period, seeds, threads=2)
+    assert got.view(np.uint64).tobytes() == want.view(np.uint64).tobytes()
+    if spec.turbulence == 0.0:
+        assert np.array_equal(got, np.broadcast_to([spec.speed, 0.0, 0.0], got.shape))
+    monkeypatch.setattr(
+        _dryden, "dryden_winds", getattr(_dryden.dryden_winds, "py_func", _dryden.dryden_winds)
+    )
+    clear_wind_cache()
+    got = wind_draws(spec, duration, period, seeds[:3])
+    assert got.view(np.uint64).tobytes() == want[:3].view(np.uint64).tobytes()
+    clear_wind_cache()
+
+
+@pytest.mark.slow
+def test_only_a_dryden_batch_loads_the_compiled_pass():
+    """Importing the kernel, flying other winds, or drawing one Dryden series (wind_shape) neither
+    compiles nor imports the pass; a Dryden batch does."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; import stviz.kernel, stviz.cli, stviz.disturbance as D;"
+        "D.wind_draws(D.WindSpec(model='gust', speed=1.0), 2.0, 0.01, [1, 2]);"
+        "D.DisturbanceSeries.generate(D.WindSpec(model='dryden', speed=1.0), D.MatchedSpec(), 2.0, 0.01, 1);"
+        "print('stviz._dryden' in sys.modules);"
+        "D.wind_draws(D.WindSpec(model='dryden', speed=1.0), 2.0, 0.01, [1, 2]);"
+        "print('stviz._dryden' in sys.modules)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == ["False", "True"]
