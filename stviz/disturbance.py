@@ -296,8 +296,10 @@ def _draw_dryden(
     def chunk(first: int) -> None:
         m = min(len(seeds), first + _DRAW_CHUNK) - first
         noise, zi = np.empty((m, at)), np.empty((m, zat))
+        # the generators first: built between fills they cost twice as much (the GIL is held)
+        for j, rng in enumerate([np.random.default_rng(s) for s in seeds[first : first + m]]):
+            rng.standard_normal(out=noise[j])
         for j in range(m):
-            np.random.default_rng(seeds[first + j]).standard_normal(out=noise[j])
             for (_, _, state_sqrt, _), (z0, x0, zk) in zip(filters, spans, strict=True):
                 zi[j, zk : zk + x0 - z0] = state_sqrt @ noise[j, z0:x0].copy()  # as _dryden_unit
         dryden_winds(
