@@ -173,15 +173,25 @@ def signatures_path() -> Any:
     ) / "dashboard.signatures"
 
 
+#: the key under which the signatures file lists the kernel's compiled pieces (``stviz.kernel.pieces``)
+PIECES_KEY = "stviz.kernel:pieces"
+
+
 def save_signatures(path: Any, merge: bool = False) -> int:
     """Write the signatures this process compiled (numba's types, pickled) to ``path``; returns how many.
 
     ``merge``: keep those the file already lists too (another process may have compiled more).
     """
     import pickle
+    import sys
     from pathlib import Path
 
-    sigs = {key: list(d.signatures) for key, d in _dispatchers().items() if d.signatures}
+    sigs: dict[str, list[Any]] = {
+        key: list(d.signatures) for key, d in _dispatchers().items() if d.signatures
+    }
+    kernel = sys.modules.get("stviz.kernel")
+    if kernel is not None and kernel.built_pieces():
+        sigs[PIECES_KEY] = kernel.built_pieces()
     path = Path(path)
     if merge and path.is_file():
         try:
@@ -212,6 +222,8 @@ def load_signatures(path: Any) -> tuple[int, list[str]]:
     mine = _dispatchers()
     loaded, failed = 0, []
     for key, sig_list in sigs.items():
+        if key == PIECES_KEY:  # the kernel's pieces (C functions), after the dispatchers they call
+            continue
         disp = mine.get(key)
         if disp is None:
             continue
@@ -223,4 +235,11 @@ def load_signatures(path: Any) -> tuple[int, list[str]]:
                 loaded += 1
             except Exception:  # any numba error: that function compiles on first use instead
                 failed.append(key)
+    if sigs.get(PIECES_KEY):
+        from stviz import kernel
+
+        try:
+            loaded += kernel.prepare([tuple(k) for k in sigs[PIECES_KEY]])
+        except Exception:  # as above: compiled on first use instead
+            failed.append(PIECES_KEY)
     return loaded, failed

@@ -22,17 +22,21 @@ side, which the compiler turns into SIMD across vehicles. A lane gives the same
 bits alone or with others beside it (no fused multiply-add: no fastmath), so a
 vehicle in a batch flies exactly as it does alone. :func:`run_batch` runs
 chunks of whole blocks on a thread pool; the compiled loop releases the GIL.
-One compiled loop also means one compile on first run; with a cold cache and an
-idle core a helper process compiles the plant meanwhile (:func:`_compile_cold`).
+The loop takes the plant and the controller as compiled pieces (numba ``cfunc``s,
+called through C function pointers; :func:`pieces`), so each compiles on its own: the
+first run after install compiles the loop, the plant and only the controllers it flies,
+each controller's law alone (its branches on the controller are pruned before typing),
+and with a cold cache and an idle core a helper process compiles part of it
+(:func:`prepare`).
 
 Packed layouts (indices are module constants): the gains vector ``G_*``
 (:func:`pack_gains`), the reference vector ``R_*`` (:func:`pack_reference`), the
 vehicle parameters ``stviz.model.P_*`` (``VehicleParams.as_array``), a trace
 row ``C_*`` (= ``stviz.sim.TRACE_COLUMNS``), metrics ``SIDE_*`` (=
 ``stviz.analysis.METRIC_NAMES``), the controller side ``stviz.sensors.SIDE_*``
-(what the controllers believe and how they measure: :func:`_fly` hands
-``stviz.sensors.measure``'s measured state to :func:`_control_lane` when
-sensors are on, the lane's true state otherwise). Controller ids are positions
+(what the controllers believe and how they measure: a controller piece with
+sensors on hands ``stviz.sensors.measure``'s measured state to
+:func:`_control_lane`, one with sensors off the lane's true state). Controller ids are positions
 in ``stviz.control.BUILTINS``.
 
 numba's cache keys a compiled function on its own source file only: the
@@ -47,6 +51,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import threading
 import tomllib
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -170,12 +175,65 @@ if JIT_ACTIVE:
         # would translate and type the body again at every call site, which costs compile time
         return numba.njit(**_OPTIONS, forceinline=True, no_cpython_wrapper=True)(func)
 
+    def _kjit_unrolled(func: Any) -> Any:
+        # inlined by numba into its (one) caller before typing, so that a branch on a constant the
+        # caller passes is pruned: each controller's piece types and compiles only its own law
+        return numba.njit(**_OPTIONS, inline="always")(func)
+
 else:  # pragma: no cover - exercised with STVIZ_JIT=0
 
     def _kjit(func: Any) -> Any:
         return func
 
-    _kjit_inline = _kjit_inner = _kjit
+    _kjit_inline = _kjit_inner = _kjit_unrolled = _kjit
+
+
+# --- compiled pieces, called through C function pointers ---------------------------------
+# The loop (:func:`_fly`), the plant and each controller compile separately: :func:`_fly` takes the
+# plant and a controller as C function pointers (numba ``cfunc``s) over its work array, so the first
+# run compiles only the controller it flies, and a cold compile splits over two processes.
+def _address(a: Any) -> Any:
+    """An array's data as a C pointer (compiled); the array itself (interpreted)."""
+    return a
+
+
+def _view(p: Any, n: int) -> Any:
+    """The (n,) float64 array at C pointer ``p`` (compiled); ``p`` itself (interpreted)."""
+    return p
+
+
+def _view2(p: Any, n: int, m: int) -> Any:
+    """The (n, m) float64 array at C pointer ``p`` (compiled); ``p`` itself (interpreted)."""
+    return p
+
+
+if JIT_ACTIVE:
+    from numba import carray as _carray
+    from numba import types as _nt
+    from numba.core.extending import intrinsic as _intrinsic
+    from numba.core.extending import overload as _overload
+
+    @_intrinsic
+    def _data_ptr(typingctx: Any, arr: Any) -> Any:
+        sig = _nt.CPointer(arr.dtype)(arr)
+
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            return context.make_array(signature.args[0])(context, builder, args[0]).data
+
+        return sig, codegen
+
+    # numba matches an overload's parameter names with its implementation's: no annotations here
+    @_overload(_address, jit_options={"cache": True})
+    def _ol_address(a):  # type: ignore[no-untyped-def]
+        return lambda a: _data_ptr(a)
+
+    @_overload(_view, jit_options={"cache": True})
+    def _ol_view(p, n):  # type: ignore[no-untyped-def]
+        return lambda p, n: _carray(p, (n,))
+
+    @_overload(_view2, jit_options={"cache": True})
+    def _ol_view2(p, n, m):  # type: ignore[no-untyped-def]
+        return lambda p, n, m: _carray(p, (n, m))
 
 
 # --- controller ids -------------------------------------------------------------
@@ -336,7 +394,7 @@ def _b(B: NDArray[np.float64], row: int, lane: int) -> float:
 
 
 # --- one control instant of one lane ------------------------------------------------
-@_kjit_inline
+@_kjit_unrolled
 def _control_lane(
     B: NDArray[np.float64],
     lane: int,
@@ -619,11 +677,39 @@ def _imin(a: int, b: int) -> int:
     return a if a < b else b
 
 
+# --- the pieces _fly calls -------------------------------------------------------------
+def _plant_piece(p: Any, m: int, substeps: int, dt: float) -> None:
+    """The plant: ``stviz.model.integrate_block`` over lanes 0..m-1 of _fly's work array at ``p``."""
+    integrate_block(_view(p, _W_SIZE), m, substeps, dt)
+
+
+def _lane_piece(ctrl_id: int, sensed: bool) -> Any:
+    """Controller ``ctrl_id`` at one instant of one lane, seeing a measured state if ``sensed``.
+
+    The piece (``lane(p, ln, k, period, pM, pSS, ss_width, pnoise, noise_rows)``) takes _fly's work
+    array at ``p`` and the lane's controller side: its settings row ``M[v]``, sensor state ``SS[v]``
+    and noise rows (pointers and sizes; read only when ``sensed``). ``ctrl_id`` and ``sensed`` are
+    constants of the compiled piece: its branches on them are pruned before typing.
+    """
+
+    def lane(
+        p: Any, ln: int, k: int, period: float, pm: Any, pss: Any, ss_w: int, pn: Any, n_rows: int
+    ) -> None:
+        B = _view(p, _W_SIZE)
+        xs = lane_state(B, ln)
+        if sensed:  # the controller sees what stviz.sensors.measure makes of the state
+            xs = measure(
+                xs, _view(pm, SIDE_SIZE), _view(pss, ss_w), _view2(pn, n_rows, NOISE_SIZE), k, period
+            )
+        _control_lane(B, ln, ctrl_id, k, period, _row_of(B, ln), xs)
+
+    return lane
+
+
 @_kjit
 def _fly(
     x: NDArray[np.float64],
     cstate: NDArray[np.float64],
-    ctrl: NDArray[np.int64],
     G: NDArray[np.float64],
     P: NDArray[np.float64],
     R: NDArray[np.float64],
@@ -647,6 +733,8 @@ def _fly(
     metrics: NDArray[np.float64],
     steps_out: NDArray[np.int64],
     code_out: NDArray[np.int64],
+    plant: Any,
+    lane: Any,
 ) -> None:
     """The one compiled loop: fly N vehicles, LANES at a time, ``n_steps`` control periods from instant ``k0``.
 
@@ -654,17 +742,18 @@ def _fly(
     period), :func:`simulate` (one vehicle, a whole run with its trace) and
     :func:`run_batch` (N vehicles, metrics only, on several threads).
 
-    Per vehicle v: ``x`` (N, 17) state and ``cstate`` (N, CSTATE_SIZE)
-    controller state, both updated in place (at divergence they keep the
-    diverged values); ``ctrl`` (N,) controller id; ``G`` (N, GAINS_SIZE);
+    Every vehicle flies controller ``lane`` over plant ``plant`` (the pieces of :func:`pieces`:
+    C function pointers compiled, Python functions interpreted). Per vehicle v: ``x`` (N, 17)
+    state and ``cstate`` (N, CSTATE_SIZE) controller state, both updated in place (at divergence
+    they keep the diverged values); ``G`` (N, GAINS_SIZE);
     ``P`` (N, PARAM_SIZE); ``R`` (N, REF_SIZE); the wind ``wind[wind_idx[v]]``
     and torque ``tau[tau_idx[v]]``, (K, 3) series whose row i is control instant
     ``d0 + i`` (held at their last row); ``bands`` (N, 2) settling bands m.
     The controller side (``stviz.sensors``): ``M`` (N, SIDE_SIZE) the believed
     model and the sensor settings; ``SS`` (N, width) the sensor state, updated
     in place (zeros at the start of a run); the noise ``noise[noise_idx[v]]``,
-    (K', NOISE_SIZE) standard normals whose row k is control instant k.
-    Outputs: ``trace`` (N, n_steps, ROW_SIZE) rows, or (0, ...) for none;
+    (K', NOISE_SIZE) standard normals whose row k is control instant k (read by a ``sensed``
+    controller piece only). Outputs: ``trace`` (N, n_steps, ROW_SIZE) rows, or (0, ...) for none;
     ``metrics`` (N, 2, N_METRICS) over t >= ``metrics_from``, or (0, ...) for
     none; ``steps_out`` (N,) periods flown; ``code_out`` (N,) ``DIV_*``.
     A vehicle stops at divergence; the row of the diverging period is its last.
@@ -711,11 +800,12 @@ def _fly(
                         B[(B_W1 + i) * LANES + ln] = wind[wi, jb, i]
                         B[(B_T0 + i) * LANES + ln] = tau[ti, ta, i]
                         B[(B_T1 + i) * LANES + ln] = tau[ti, tb, i]
-                    xs = lane_state(B, ln)
-                    if M[b0 + ln, SIDE_ON] != 0.0:  # the controller sees a measured state
-                        xs = measure(xs, M[b0 + ln], SS[b0 + ln], noise[noise_idx[b0 + ln]], k, period)
-                    _control_lane(B, ln, ctrl[b0 + ln], k, period, _row_of(B, ln), xs)
-            integrate_block(B, m, substeps, dt)
+                    v = b0 + ln
+                    lane(
+                        _address(B), ln, k, period, _address(M[v]), _address(SS[v]), SS.shape[1],
+                        _address(noise[noise_idx[v]]), noise.shape[1],
+                    )  # fmt: skip
+            plant(_address(B), m, substeps, dt)
             for ln in range(m):
                 v = b0 + ln
                 if code_out[v] != DIV_NONE:
@@ -769,72 +859,150 @@ def _fly(
                 _finish(_acc_of(B, 2 * ln + 1), metrics[v, 1])
 
 
-# --- the first compile, in two processes --------------------------------------------
+# --- the pieces, compiled on first use; the first compile in two processes ---------------
 #: ``STVIZ_COMPILE_PROCESSES``: 1 compiles a cold kernel in this process alone, 2 with a helper
 #: process whatever the load; unset: with the helper when a core is idle
 COMPILE_PROCESSES_ENV = "STVIZ_COMPILE_PROCESSES"
-_HELPER_PART = (
-    "integrate_block",
-    "measure",
-    "_divergence",
-    "_accumulate",
-    "_finish",
-    "_acc_reset",
-    "_row_of",
-    "_acc_of",
-    "_imin",
-)
-_MAIN_PART = ("_control_lane",)
+PLANT = ("plant",)  #: the key of the plant piece; a controller's is ("lane", ctrl_id, sensed)
+_PIECES: dict[tuple[Any, ...], Any] = {}  #: key -> compiled piece (numba cfunc)
+_PY_PIECES: dict[tuple[Any, ...], Any] = {}  #: key -> its Python function (the interpreted kernel)
+_PIECES_LOCK = threading.RLock()
 
 
-def _part_signatures() -> dict[str, tuple[Any, ...]]:
-    """The argument types :func:`_fly` calls each of its compiled pieces with (one specialisation each)."""
+def _piece_function(key: tuple[Any, ...]) -> Any:
+    """The Python function of piece ``key`` (its source is the compiled piece's)."""
+    fn = _PY_PIECES.get(key)
+    if fn is None:
+        fn = _PY_PIECES[key] = _plant_piece if key == PLANT else _lane_piece(int(key[1]), bool(key[2]))
+    return fn
+
+
+def _compile_piece(key: tuple[Any, ...]) -> Any:
+    """Compile piece ``key`` as a C function (numba cfunc, from numba's cache when it is there)."""
+    import numba
+    from numba import types as nt
+
+    f8, i8, p8 = nt.float64, nt.int64, nt.CPointer(nt.float64)
+    sig = nt.void(p8, i8, i8, f8) if key == PLANT else nt.void(p8, i8, i8, f8, p8, p8, i8, p8, i8)
+    return numba.cfunc(sig, cache=True, fastmath=False, error_model="numpy")(_piece_function(key))
+
+
+def _fly_signature() -> tuple[Any, ...]:
+    """The argument types every path calls :func:`_fly` with (its one specialisation)."""
     from numba import types as nt
 
     f8, i8 = nt.float64, nt.int64
-    a1, a2, s17 = nt.Array(f8, 1, "C"), nt.Array(f8, 2, "C"), nt.UniTuple(f8, STATE_SIZE)
-    return {
-        "integrate_block": (a1, i8, i8, f8),
-        "_divergence": (s17, f8, f8, f8),
-        "_accumulate": (a1, f8, f8, f8, f8, f8, f8),
-        "_finish": (a1, a1),
-        "_acc_reset": (a1,),
-        "_row_of": (a1, i8),
-        "_acc_of": (a1, i8),
-        "_imin": (i8, i8),
-        "measure": (s17, a1, a1, a2, i8, f8),
-        "_control_lane": (a1, i8, i8, i8, f8, a1, s17),
-    }
+    a2, a3, i1 = nt.Array(f8, 2, "C"), nt.Array(f8, 3, "C"), nt.Array(i8, 1, "C")
+    p8 = nt.CPointer(f8)
+    plant = nt.FunctionType(nt.void(p8, i8, i8, f8))
+    lane = nt.FunctionType(nt.void(p8, i8, i8, f8, p8, p8, i8, p8, i8))
+    return (
+        a2, a2, a2, a2, a2, a3, i1, a3, i1, a2, a2, a3, i1, i8, i8, i8, f8, i8, f8, f8, a2,
+        a3, a3, i1, i1, plant, lane,
+    )  # fmt: skip
 
 
-def _compile_part(names: Sequence[str]) -> None:
-    """Compile the named pieces of the loop (into numba's cache) with the types :func:`_fly` calls them with."""
-    sigs = _part_signatures()
-    for name in names:
-        piece = globals()[name]
-        if hasattr(piece, "compile"):  # not while stviz._jit.run_interpreted has swapped it out
-            piece.compile(sigs[name])
+def pieces(ctrl_id: int, sensed: bool) -> tuple[Any, Any]:
+    """The plant and the controller piece :func:`_fly` flies controller ``ctrl_id`` with.
+
+    ``sensed``: the controller sees the sensors' measured state (``stviz.sensors.SIDE_ON``).
+    Compiled on first use (the first run after install compiles only the controllers it flies),
+    the Python functions while ``stviz._jit.run_interpreted`` is in force.
+    """
+    from stviz._jit import interpreted_active
+
+    key = ("lane", int(ctrl_id), bool(sensed))
+    if not JIT_ACTIVE or interpreted_active():
+        return _piece_function(PLANT), _piece_function(key)
+    plant, lane = _PIECES.get(PLANT), _PIECES.get(key)
+    if plant is None or lane is None:
+        prepare([key])
+        plant, lane = _PIECES[PLANT], _PIECES[key]
+    return plant, lane
+
+
+def built_pieces() -> list[tuple[Any, ...]]:
+    """The keys of the pieces compiled (or loaded) in this process so far."""
+    return sorted(_PIECES)
+
+
+def prepare(keys: Sequence[tuple[Any, ...]]) -> int:
+    """Compile (or load from numba's cache) the loop, the plant and the controller pieces ``keys``.
+
+    With a cold cache and an idle core the compile splits over two processes: a helper process
+    compiles its share into numba's cache while this one compiles the rest, then loads the
+    helper's share from the cache (``STVIZ_COMPILE_PROCESSES=2`` uses the helper whatever the
+    load, ``=1`` never). If the helper fails, this process compiles what it lacks. Returns how
+    many compile jobs there were (0: all ready before).
+    """
+    with _PIECES_LOCK:
+        todo = [k for k in (PLANT, *keys) if k not in _PIECES]
+        if not todo:
+            return 0
+        jobs: list[Any] = ([] if _LOOP_OF["fly"].signatures else [_LOOP]) + todo
+        here, there = _split(jobs)
+        helper = _start_helper(there) if there else None
+        if helper is None:
+            here, there = jobs, []
+        try:
+            _compile_jobs(here)
+            if helper is not None:
+                helper.wait(timeout=600)
+        except BaseException:
+            if helper is not None:
+                helper.kill()
+                helper.wait()
+            raise
+        _compile_jobs(there)  # from the cache the helper filled (or compiled here if it failed)
+        return len(jobs)
+
+
+_LOOP = ("loop",)  #: the compile job of :func:`_fly` itself
+#: :func:`_fly`'s dispatcher, even while ``stviz._jit.run_interpreted`` has swapped the global out
+_LOOP_OF = {"fly": _fly}
+#: CPU seconds each job takes to compile cold (measured on the 2-core machine the bench runs on), and
+#: what a helper process costs before it compiles (interpreter, numba and stviz imports)
+_COMPILE_COST = {"loop": 2.1, "plant": 1.8, "lane": 2.3}
+_HELPER_START = 0.4
+
+
+def _compile_jobs(jobs: Sequence[tuple[Any, ...]]) -> None:
+    for job in jobs:
+        if job == _LOOP:
+            _LOOP_OF["fly"].compile(_fly_signature())
+        elif job not in _PIECES:
+            _PIECES[job] = _compile_piece(job)
+
+
+def _split(jobs: list[tuple[Any, ...]]) -> tuple[list[Any], list[Any]]:
+    """The jobs for this process and those for a helper: the split that finishes first (a few jobs:
+    every split is tried), the helper paying its start-up."""
+    cost = [_COMPILE_COST[j[0]] for j in jobs]
+    best: tuple[float, int] = (sum(cost), 0)
+    for mask in range(1, 2 ** len(jobs)):
+        there = sum(c for i, c in enumerate(cost) if mask >> i & 1)
+        best = min(best, (max(sum(cost) - there, _HELPER_START + there), mask))
+    mask = best[1]
+    return (
+        [j for i, j in enumerate(jobs) if not mask >> i & 1],
+        [j for i, j in enumerate(jobs) if mask >> i & 1],
+    )
 
 
 def _busy_cores() -> float:
-    """The 1-minute load average (0 where unknown)."""
+    """Runnable tasks besides this one, now (/proc/loadavg's running count; else the 1-minute load)."""
     try:
-        return os.getloadavg()[0]
-    except (AttributeError, OSError):  # pragma: no cover - not Unix
-        return 0.0
+        with open("/proc/loadavg") as f:
+            return max(0.0, float(f.read().split()[3].split("/")[0]) - 1.0)
+    except (OSError, IndexError, ValueError):  # pragma: no cover - not Linux
+        try:
+            return os.getloadavg()[0]
+        except (AttributeError, OSError):
+            return 0.0
 
 
-def _compile_cold() -> None:
-    """Compile a cold kernel with two processes: the plant and the loop's helpers in a second one.
-
-    This process compiles the controller (the laws and the reference) while a helper process
-    compiles the plant (:func:`stviz.model.integrate_block`), the sensors' measurement and the
-    loop's small helpers into numba's cache; then :func:`_fly` compiles here, loading the helper's
-    pieces from the cache. Only when a core is idle (1-minute load average at most the usable
-    cores less one; ``STVIZ_COMPILE_PROCESSES=2`` uses the helper anyway, ``=1`` never): on a
-    busy machine the helper only shares this process's core and adds its start-up. Nothing
-    happens with a warm cache; if the helper fails, this process compiles what it lacks.
-    """
+def _start_helper(jobs: Sequence[tuple[Any, ...]]) -> Any:
+    """A process compiling ``jobs`` into numba's cache, if a cold kernel should use one (else None)."""
     import subprocess
     import sys
     from pathlib import Path
@@ -847,49 +1015,22 @@ def _compile_cold() -> None:
         cores = os.cpu_count() or 1
     asked = os.environ.get(COMPILE_PROCESSES_ENV, "").strip()
     if asked == "1" or cores < 2 or not kernel_cache_is_cold():
-        return
+        return None
     if asked != "2" and _busy_cores() > cores - 1:
-        return  # no idle core: the helper would only take this process's share and add its start-up
+        return None  # no idle core: the helper would only take this process's share and add its start-up
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parent.parent)  # this stviz, whether installed or not
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    code = f"import stviz.kernel as K; K._compile_part({_HELPER_PART!r})"
     try:
-        helper = subprocess.Popen(
-            [sys.executable, "-c", code],
+        return subprocess.Popen(
+            [sys.executable, "-c", f"import stviz.kernel as K; K._compile_jobs({list(jobs)!r})"],
             env=env,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
     except OSError:
-        return
-    try:
-        _compile_part(_MAIN_PART)
-        helper.wait(timeout=600)
-    except BaseException:
-        helper.kill()
-        helper.wait()
-        raise
-
-
-if JIT_ACTIVE:
-    import threading
-
-    _FIRST_COMPILE = threading.Lock()
-    _compile_for_args = _fly._compile_for_args
-
-    def _first_compile(*args: Any, **kws: Any) -> Any:
-        # numba calls this when no compiled specialisation matches: the first call after install
-        with _FIRST_COMPILE:
-            if _fly._compile_for_args is _first_compile:
-                try:
-                    _compile_cold()
-                finally:
-                    _fly._compile_for_args = _compile_for_args
-        return _compile_for_args(*args, **kws)
-
-    _fly._compile_for_args = _first_compile
+        return None
 
 
 # --- Python faces ---------------------------------------------------------------------
@@ -972,11 +1113,11 @@ def _fly_one(
     check_state_width(M2, SS2)
     noise3 = NO_NOISE if noise is None else _in_shared(noise)[None]
     _fly(
-        _out_row(x, "x"), _out_row(cstate, "cstate"), np.full(1, ctrl_id, dtype=np.int64),
+        _out_row(x, "x"), _out_row(cstate, "cstate"),
         _in_row(G), _in_row(P), _in_row(R), _in_shared(wind)[None], _ONE_INDEX, _in_shared(tau)[None],
         _ONE_INDEX, M2, SS2, noise3, _ONE_INDEX,
         int(k0), int(k0), rows.shape[1], float(period), int(substeps), float(dt), 0.0, _NO_BANDS,
-        rows, _NO_METRICS, steps, code,
+        rows, _NO_METRICS, steps, code, *pieces(ctrl_id, M2[0, SIDE_ON] != 0.0),
     )  # fmt: skip
     return int(steps[0]), int(code[0])
 
@@ -1126,36 +1267,51 @@ def run_batch(
         raise ValueError(f"noise must be (S, K, {NOISE_SIZE})")
     if noise_idx.shape != (n,) or (n and (noise_idx.min() < 0 or noise_idx.max() >= noise.shape[0])):
         raise ValueError(f"noise_idx: {n} indices in 0..{noise.shape[0] - 1} expected")
-    arrays = (
-        x,
-        np.zeros((n, CSTATE_SIZE)),
-        ctrl_arr,
-        per_vehicle(G, GAINS_SIZE),
-        P_arr,
-        per_vehicle(R, REF_SIZE),
-    )
     SS = sensor_state(M_arr)
-    bands_arr = per_vehicle(bands, 2)
+    # each _fly call flies one controller piece (controller, sensors on or off): the vehicles go in
+    # the order of their pieces, and back (a vehicle flies the same bits in any lane of any block)
+    key = 2 * ctrl_arr + (M_arr[:, SIDE_ON] != 0.0)
+    order = np.argsort(key, kind="stable")
+    ordered = bool(np.all(order[1:] > order[:-1]))
+    per = [x, np.zeros((n, CSTATE_SIZE)), per_vehicle(G, GAINS_SIZE), P_arr, per_vehicle(R, REF_SIZE),
+           wind_idx, tau_idx, M_arr, SS, noise_idx, per_vehicle(bands, 2)]  # fmt: skip
+    if not ordered:
+        per = [np.ascontiguousarray(a[order]) for a in per]
+    xs, cs, Gs, Ps, Rs, wis, tis, Ms, SSs, nis, bs = per
     metrics = np.empty((n, 2, N_METRICS))
     steps = np.zeros(n, dtype=np.int64)
     codes = np.zeros(n, dtype=np.int64)
 
-    def fly(a: int, b: int) -> None:
+    def fly(a: int, b: int, fns: tuple[Any, Any]) -> None:
         _fly(
-            *(arr[a:b] for arr in arrays), wind, wind_idx[a:b], tau, tau_idx[a:b],
-            M_arr[a:b], SS[a:b], noise, noise_idx[a:b], 0, 0, int(n_steps), float(period), int(substeps), float(dt), float(metrics_from),
-            bands_arr[a:b], _NO_TRACE, metrics[a:b], steps[a:b], codes[a:b],
+            xs[a:b], cs[a:b], Gs[a:b], Ps[a:b], Rs[a:b], wind, wis[a:b], tau, tis[a:b],
+            Ms[a:b], SSs[a:b], noise, nis[a:b], 0, 0, int(n_steps), float(period), int(substeps),
+            float(dt), float(metrics_from), bs[a:b], _NO_TRACE, metrics[a:b], steps[a:b], codes[a:b], *fns,
         )  # fmt: skip
 
+    sorted_key = key[order]
+    bounds = [0, *(np.flatnonzero(np.diff(sorted_key)) + 1).tolist(), n]
+    groups = [
+        (g0, g1, pieces(int(sorted_key[g0]) // 2, bool(sorted_key[g0] % 2)))
+        for g0, g1 in itertools.pairwise(bounds)
+        if g1 > g0
+    ]
     # threads, not processes: _fly releases the GIL; a chunk is whole blocks of LANES vehicles
     workers = min(batch_threads(), max(1, -(-n // LANES)))
     if workers <= 1:
-        fly(0, n)
+        for g0, g1, fns in groups:
+            fly(g0, g1, fns)
     else:
         chunk = LANES * max(1, min(8, -(-n // (LANES * workers * 4))))
+        jobs = [(a, min(g1, a + chunk), fns) for g0, g1, fns in groups for a in range(g0, g1, chunk)]
         with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="stviz-batch") as pool:
-            for f in [pool.submit(fly, a, min(n, a + chunk)) for a in range(0, n, chunk)]:
+            for f in [pool.submit(fly, *job) for job in jobs]:
                 f.result()
+    if not ordered:  # back to the callers' order
+        back = np.empty_like(order)
+        back[order] = np.arange(n)
+        metrics, steps, codes, xs = metrics[back], steps[back], codes[back], xs[back]
+    x = xs
     div_time = np.where(codes != DIV_NONE, steps * float(period), np.nan)
     return metrics, div_time, codes, x
 

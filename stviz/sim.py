@@ -129,7 +129,6 @@ class Simulation:
         self._x2 = np.zeros((1, STATE_SIZE))
         self._cs2 = np.zeros((1, kernel.CSTATE_SIZE))
         self._cstate = self._cs2[0]
-        self._cid2 = np.zeros(1, dtype=np.int64)
         self._G2 = kernel.pack_gains(self.gains)[None]
         self._row3 = np.empty((1, 1, kernel.ROW_SIZE))
         self._steps1, self._code1 = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)
@@ -209,7 +208,6 @@ class Simulation:
     def _make_controller(self) -> None:
         self._plugin = is_plugin(self.controller_name)  # no compiled law: the Python object flies it
         self._cid = -1 if self._plugin else kernel.controller_id(self.controller_name)
-        self._cid2[0] = self._cid
         self._cstate[:] = 0.0
         if self.engine == "reference" or self._plugin:
             self.controller = make_controller(self.controller_name, self.gains, self.believed, self.period)
@@ -286,11 +284,11 @@ class Simulation:
             self._tau3 = np.require(series.tau[None], np.float64, ["C", "W"])
             self._dist_of = (series, series.wind_speed)
         kernel._fly(
-            self._x2, self._cs2, self._cid2, self._G2, self._P2, self._R2,
+            self._x2, self._cs2, self._G2, self._P2, self._R2,
             self._wind3, _ZERO_INDEX, self._tau3, _ZERO_INDEX, self._M2, self._SS2, self._noise3, _ZERO_INDEX,
             0, self.k, 1,
             self.period, self.substeps, self.dt, 0.0, _NO_BANDS, self._row3, _NO_METRICS,
-            self._steps1, self._code1,
+            self._steps1, self._code1, *kernel.pieces(self._cid, self._M2[0, sensors.SIDE_ON] != 0.0),
         )  # fmt: skip
         return int(self._code1[0])
 

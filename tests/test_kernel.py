@@ -344,16 +344,19 @@ def test_every_path_shares_one_compiled_loop():
 _COLD_FIRST_CALLS = r"""
 import json, sys
 from stviz import kernel as K
+from stviz.control import laws
 from stviz.presets import load_preset
 from stviz.sim import Simulation
+first = K._split([K._LOOP, K.PLANT, ("lane", K.CTRL_ST, False)])
 p = load_preset("paper-sim", ["sim.duration=0.5"])
 sim = Simulation(p, "super-twisting")
 sim.run()
+out = {"split": [list(map(list, part)) for part in first], "pieces": sorted(map(list, K._PIECES))}
+out["other_laws"] = {n: len(getattr(laws, n).signatures) for n in ("pd_axis", "pid_axis", "first_order_smc")}
+out["hits"] = {"loop": sum(K._fly.stats.cache_hits.values())}
+out["hits"].update({"/".join(map(str, k)): v.cache_hits for k, v in K._PIECES.items()})
 batch = K.batch_from_preset(p, "all", seeds=[1, 2]).run()
-out = {}
-for name in K._HELPER_PART + K._MAIN_PART + ("_fly",):
-    d = getattr(K, name)
-    out[name] = [len(d.signatures), sum(d.stats.cache_hits.values())]
+out["loop_signatures"] = len(K._fly.signatures)
 out["x"] = sim.x.tolist()
 out["metrics"] = batch.metrics.tolist()
 print(json.dumps(out))
@@ -362,9 +365,10 @@ print(json.dumps(out))
 
 @pytest.mark.slow
 @pytest.mark.parametrize("processes", ["2", "1"])
-def test_a_cold_kernel_compiles_in_two_processes(tmp_path, processes):
-    """With an empty numba cache the helper process compiles the plant and the loop's helpers, this
-    process loads them from the cache: one specialisation each, and the same flights as one process."""
+def test_a_cold_kernel_compiles_only_what_it_flies_in_two_processes(tmp_path, processes):
+    """With an empty numba cache the first run compiles the loop, the plant and its one controller
+    (the other laws are pruned, not compiled); in two processes the helper's share comes from the
+    cache it filled, nothing else does; the flights equal this process's."""
     import json
     import os
     import subprocess
@@ -382,11 +386,13 @@ def test_a_cold_kernel_compiles_in_two_processes(tmp_path, processes):
                           cwd=root, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
-    for name in K._HELPER_PART + K._MAIN_PART + ("_fly",):
-        n_sigs, hits = out[name]
-        assert n_sigs == 1, (name, n_sigs)
-        # in two processes the helper's pieces come from the cache the helper filled, nothing else does
-        assert hits == (1 if processes == "2" and name in K._HELPER_PART else 0), (name, hits)
+    assert out["pieces"] == [["lane", K.CTRL_ST, False], ["plant"]]
+    assert out["other_laws"] == {"pd_axis": 0, "pid_axis": 0, "first_order_smc": 0}
+    here, there = out["split"]
+    assert here and there  # the first compile is shared between the processes
+    helped = {"/".join(map(str, job)) for job in there} if processes == "2" else set()
+    assert out["hits"] == {job: int(job in helped) for job in out["hits"]}
+    assert out["loop_signatures"] == 1
     preset = load_preset("paper-sim", ["sim.duration=0.5"])
     sim = Simulation(preset, "super-twisting")
     sim.run()
