@@ -4,12 +4,13 @@ Figures, not pass/fail. Every figure but ``compile_s`` is measured warm (numba's
 machine code already loaded):
 
 - ``compile_s``: the first run after install, in a fresh process with an empty
-  numba cache (``NUMBA_CACHE_DIR`` set to a new directory): the first control
-  step (``stviz.kernel.control_step``, what ``stviz run`` and the dashboard
-  step), the first whole run (``simulate``) and the first batch (``run_batch``).
-  All three fly one compiled loop (``stviz.kernel._fly``): the first compiles it,
-  with a helper process compiling the plant meanwhile when two cores are usable
-  (``STVIZ_COMPILE_PROCESSES=1``: one process).
+  numba cache (``NUMBA_CACHE_DIR`` set to a new directory): the first
+  super-twisting control step (``Simulation.step``, what ``stviz run`` and the
+  dashboard step), the first whole run (``simulate``) and the first batch
+  (``run_batch``). All three fly one compiled loop (``stviz.kernel._fly``) with
+  the plant and the super-twisting piece: the first compiles those three, split
+  with a helper process when a core is idle (``STVIZ_COMPILE_PROCESSES=1``: one
+  process, ``=2``: the helper whatever the load).
 - ``single_run_ms``: one 35 s ``paper-sim`` run through ``stviz.kernel.run_preset``,
   median of several per controller, the slowest controller's median;
   ``realtime_factor`` = 35 s / that.
@@ -84,7 +85,9 @@ K.run_preset(p, "super-twisting")
 t3 = time.perf_counter()
 K.batch_from_preset(p, "super-twisting", seeds=[1, 2]).run(0.0)
 t4 = time.perf_counter()
-print(json.dumps({"import_s": t1 - t0, "control_step_s": t2 - t1, "simulate_s": t3 - t2, "run_batch_s": t4 - t3}))
+helped = [job for _, there in K.COMPILES for job in there]
+print(json.dumps({"import_s": t1 - t0, "control_step_s": t2 - t1, "simulate_s": t3 - t2, "run_batch_s": t4 - t3,
+                  "helper_jobs": ["/".join(map(str, job)) for job in helped]}))
 """
 
 
@@ -158,7 +161,7 @@ def _median_ms(fn: Callable[[], Any], repeats: int) -> float:
     return statistics.median(times) * 1e3
 
 
-def _fresh_compile(log: Callable[[str], None]) -> dict[str, float] | None:
+def _fresh_compile(log: Callable[[str], None]) -> dict[str, Any] | None:
     """Time the first kernel calls in a new interpreter with an empty numba cache (None if it failed)."""
     with tempfile.TemporaryDirectory(prefix="stviz-bench-numba-") as cache:
         env = _project_env()
@@ -175,7 +178,8 @@ def _fresh_compile(log: Callable[[str], None]) -> dict[str, float] | None:
         tail = (proc.stderr.strip().splitlines() or ["?"])[-1]
         log(f"  fresh-process compile failed ({tail}); timing the first calls in this process instead")
         return None
-    return {k: float(v) for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    return {k: (v if k == "helper_jobs" else float(v)) for k, v in out.items()}
 
 
 def _process_run(log: Callable[[str], None]) -> tuple[float | None, str]:
@@ -275,10 +279,13 @@ def run_bench(quick: bool = False, log: Callable[[str], None] | None = None) -> 
     if fresh is not None:
         out["compile_s"] = fresh["control_step_s"] + fresh["simulate_s"] + fresh["run_batch_s"]
         out["compile_parts_s"] = {k: fresh[k] for k in ("control_step_s", "simulate_s", "run_batch_s")}
+        out["compile_helper_jobs"] = fresh["helper_jobs"]
         notes["compile_s"] = (
             "fresh process, empty numba cache: first control_step + simulate + run_batch "
-            "(all three fly the one compiled loop, so the first call compiles it and the others reuse it; "
-            f"{os.environ.get('STVIZ_COMPILE_PROCESSES', '').strip() or 'up to 2'} compile process(es))"
+            "(all three fly the one compiled loop with the plant and the super-twisting piece, so the first "
+            "call compiles those and the others reuse them; "
+            f"{os.environ.get('STVIZ_COMPILE_PROCESSES', '').strip() or 'up to 2'} compile process(es); "
+            f"a helper process compiled: {', '.join(fresh['helper_jobs']) or 'nothing'})"
         )
     else:
         out["compile_s"] = warmup

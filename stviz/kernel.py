@@ -677,6 +677,28 @@ def _imin(a: int, b: int) -> int:
     return a if a < b else b
 
 
+def _sums_piece(p: Any, ln: int, what: int, band_x: float, band_y: float, t_next: float, pout: Any) -> None:
+    """Lane ``ln``'s metric sums in _fly's work array at ``p`` (a piece of its own, as the plant is).
+
+    ``what`` 0 resets them; 1 adds the lane's trace row of this instant (settling bands ``band_x``,
+    ``band_y`` m, next sample at ``t_next`` s); 2 writes its metrics (2, N_METRICS), x then y, at
+    ``pout``.
+    """
+    B = _view(p, _W_SIZE)
+    ax, ay = _acc_of(B, 2 * ln), _acc_of(B, 2 * ln + 1)
+    if what == 0:
+        _acc_reset(ax)
+        _acc_reset(ay)
+    elif what == 1:
+        row = _row_of(B, ln)
+        _accumulate(ax, row[C_T], row[C_X] - row[C_XREF], row[C_TAUY], row[C_PITCH], band_x, t_next)
+        _accumulate(ay, row[C_T], row[C_Y] - row[C_YREF], row[C_TAUX], row[C_ROLL], band_y, t_next)
+    else:
+        out = _view2(pout, 2, N_METRICS)
+        _finish(ax, out[0])
+        _finish(ay, out[1])
+
+
 # --- the pieces _fly calls -------------------------------------------------------------
 def _plant_piece(p: Any, m: int, substeps: int, dt: float) -> None:
     """The plant: ``stviz.model.integrate_block`` over lanes 0..m-1 of _fly's work array at ``p``."""
@@ -735,6 +757,7 @@ def _fly(
     code_out: NDArray[np.int64],
     plant: Any,
     lane: Any,
+    sums: Any,
 ) -> None:
     """The one compiled loop: fly N vehicles, LANES at a time, ``n_steps`` control periods from instant ``k0``.
 
@@ -742,8 +765,8 @@ def _fly(
     period), :func:`simulate` (one vehicle, a whole run with its trace) and
     :func:`run_batch` (N vehicles, metrics only, on several threads).
 
-    Every vehicle flies controller ``lane`` over plant ``plant`` (the pieces of :func:`pieces`:
-    C function pointers compiled, Python functions interpreted). Per vehicle v: ``x`` (N, 17)
+    Every vehicle flies controller ``lane`` over plant ``plant``, its metrics summed by ``sums``
+    (the pieces of :func:`pieces`: C function pointers compiled, Python functions interpreted). Per vehicle v: ``x`` (N, 17)
     state and ``cstate`` (N, CSTATE_SIZE) controller state, both updated in place (at divergence
     they keep the diverged values); ``G`` (N, GAINS_SIZE);
     ``P`` (N, PARAM_SIZE); ``R`` (N, REF_SIZE); the wind ``wind[wind_idx[v]]``
@@ -784,8 +807,7 @@ def _fly(
                 B[(KB_SIDE + i) * LANES + ln] = M[v, i]
             steps_out[v] = n_steps
             code_out[v] = DIV_NONE  # the lane flies while its code is DIV_NONE
-            _acc_reset(_acc_of(B, 2 * ln))
-            _acc_reset(_acc_of(B, 2 * ln + 1))
+            sums(_address(B), ln, 0, 0.0, 0.0, 0.0, _address(B))
         live = m
         for j in range(n_steps):
             k = k0 + j
@@ -816,25 +838,7 @@ def _fly(
                     for i in range(ROW_SIZE):
                         trace[v, j, i] = row[i]
                 if with_metrics and row[C_T] >= start:
-                    t_next = (k + 1) * period
-                    _accumulate(
-                        _acc_of(B, 2 * ln),
-                        row[C_T],
-                        row[C_X] - row[C_XREF],
-                        row[C_TAUY],
-                        row[C_PITCH],
-                        bands[v, 0],
-                        t_next,
-                    )
-                    _accumulate(
-                        _acc_of(B, 2 * ln + 1),
-                        row[C_T],
-                        row[C_Y] - row[C_YREF],
-                        row[C_TAUX],
-                        row[C_ROLL],
-                        bands[v, 1],
-                        t_next,
-                    )
+                    sums(_address(B), ln, 1, bands[v, 0], bands[v, 1], (k + 1) * period, _address(B))
                 if code != DIV_NONE:
                     steps_out[v] = j + 1
                     code_out[v] = code
@@ -855,8 +859,7 @@ def _fly(
                 for i in range(CSTATE_SIZE):
                     cstate[v, i] = B[(KB_CS + i) * LANES + ln]
             if with_metrics:
-                _finish(_acc_of(B, 2 * ln), metrics[v, 0])
-                _finish(_acc_of(B, 2 * ln + 1), metrics[v, 1])
+                sums(_address(B), ln, 2, 0.0, 0.0, 0.0, _address(metrics[v]))
 
 
 # --- the pieces, compiled on first use; the first compile in two processes ---------------
@@ -864,6 +867,7 @@ def _fly(
 #: process whatever the load; unset: with the helper when a core is idle
 COMPILE_PROCESSES_ENV = "STVIZ_COMPILE_PROCESSES"
 PLANT = ("plant",)  #: the key of the plant piece; a controller's is ("lane", ctrl_id, sensed)
+SUMS = ("sums",)  #: the key of the metric sums' piece
 _PIECES: dict[tuple[Any, ...], Any] = {}  #: key -> compiled piece (numba cfunc)
 _PY_PIECES: dict[tuple[Any, ...], Any] = {}  #: key -> its Python function (the interpreted kernel)
 _PIECES_LOCK = threading.RLock()
@@ -873,18 +877,31 @@ def _piece_function(key: tuple[Any, ...]) -> Any:
     """The Python function of piece ``key`` (its source is the compiled piece's)."""
     fn = _PY_PIECES.get(key)
     if fn is None:
-        fn = _PY_PIECES[key] = _plant_piece if key == PLANT else _lane_piece(int(key[1]), bool(key[2]))
+        if key == PLANT or key == SUMS:
+            fn = _PY_PIECES[key] = _plant_piece if key == PLANT else _sums_piece
+        else:
+            fn = _PY_PIECES[key] = _lane_piece(int(key[1]), bool(key[2]))
     return fn
 
 
 def _compile_piece(key: tuple[Any, ...]) -> Any:
     """Compile piece ``key`` as a C function (numba cfunc, from numba's cache when it is there)."""
     import numba
+
+    sig = _piece_signature(str(key[0]))
+    return numba.cfunc(sig, cache=True, fastmath=False, error_model="numpy")(_piece_function(key))
+
+
+def _piece_signature(kind: str) -> Any:
+    """The C signature of a piece of ``kind`` (plant, lane or sums)."""
     from numba import types as nt
 
     f8, i8, p8 = nt.float64, nt.int64, nt.CPointer(nt.float64)
-    sig = nt.void(p8, i8, i8, f8) if key == PLANT else nt.void(p8, i8, i8, f8, p8, p8, i8, p8, i8)
-    return numba.cfunc(sig, cache=True, fastmath=False, error_model="numpy")(_piece_function(key))
+    if kind == "plant":  # work array, lanes, RK4 steps, dt
+        return nt.void(p8, i8, i8, f8)
+    if kind == "lane":  # work array, lane, instant, period, the lane's controller side
+        return nt.void(p8, i8, i8, f8, p8, p8, i8, p8, i8)
+    return nt.void(p8, i8, i8, f8, f8, f8, p8)  # work array, lane, what, bands, t_next, out
 
 
 def _fly_signature() -> tuple[Any, ...]:
@@ -893,17 +910,15 @@ def _fly_signature() -> tuple[Any, ...]:
 
     f8, i8 = nt.float64, nt.int64
     a2, a3, i1 = nt.Array(f8, 2, "C"), nt.Array(f8, 3, "C"), nt.Array(i8, 1, "C")
-    p8 = nt.CPointer(f8)
-    plant = nt.FunctionType(nt.void(p8, i8, i8, f8))
-    lane = nt.FunctionType(nt.void(p8, i8, i8, f8, p8, p8, i8, p8, i8))
+    plant, lane, sums = (nt.FunctionType(_piece_signature(k)) for k in ("plant", "lane", "sums"))
     return (
         a2, a2, a2, a2, a2, a3, i1, a3, i1, a2, a2, a3, i1, i8, i8, i8, f8, i8, f8, f8, a2,
-        a3, a3, i1, i1, plant, lane,
+        a3, a3, i1, i1, plant, lane, sums,
     )  # fmt: skip
 
 
-def pieces(ctrl_id: int, sensed: bool) -> tuple[Any, Any]:
-    """The plant and the controller piece :func:`_fly` flies controller ``ctrl_id`` with.
+def pieces(ctrl_id: int, sensed: bool) -> tuple[Any, Any, Any]:
+    """The plant, the controller and the metric sums' pieces :func:`_fly` flies controller ``ctrl_id`` with.
 
     ``sensed``: the controller sees the sensors' measured state (``stviz.sensors.SIDE_ON``).
     Compiled on first use (the first run after install compiles only the controllers it flies),
@@ -913,12 +928,12 @@ def pieces(ctrl_id: int, sensed: bool) -> tuple[Any, Any]:
 
     key = ("lane", int(ctrl_id), bool(sensed))
     if not JIT_ACTIVE or interpreted_active():
-        return _piece_function(PLANT), _piece_function(key)
-    plant, lane = _PIECES.get(PLANT), _PIECES.get(key)
-    if plant is None or lane is None:
+        return _piece_function(PLANT), _piece_function(key), _piece_function(SUMS)
+    plant, lane, sums = _PIECES.get(PLANT), _PIECES.get(key), _PIECES.get(SUMS)
+    if plant is None or lane is None or sums is None:
         prepare([key])
-        plant, lane = _PIECES[PLANT], _PIECES[key]
-    return plant, lane
+        plant, lane, sums = _PIECES[PLANT], _PIECES[key], _PIECES[SUMS]
+    return plant, lane, sums
 
 
 def built_pieces() -> list[tuple[Any, ...]]:
@@ -936,7 +951,7 @@ def prepare(keys: Sequence[tuple[Any, ...]]) -> int:
     many compile jobs there were (0: all ready before).
     """
     with _PIECES_LOCK:
-        todo = [k for k in (PLANT, *keys) if k not in _PIECES]
+        todo = [k for k in (PLANT, SUMS, *keys) if k not in _PIECES]
         if not todo:
             return 0
         jobs: list[Any] = ([] if _LOOP_OF["fly"].signatures else [_LOOP]) + todo
@@ -944,6 +959,7 @@ def prepare(keys: Sequence[tuple[Any, ...]]) -> int:
         helper = _start_helper(there) if there else None
         if helper is None:
             here, there = jobs, []
+        COMPILES.append((here, there))
         try:
             _compile_jobs(here)
             if helper is not None:
@@ -957,12 +973,14 @@ def prepare(keys: Sequence[tuple[Any, ...]]) -> int:
         return len(jobs)
 
 
+#: every :func:`prepare` that compiled: (the jobs done here, those a helper process did)
+COMPILES: list[tuple[list[tuple[Any, ...]], list[tuple[Any, ...]]]] = []
 _LOOP = ("loop",)  #: the compile job of :func:`_fly` itself
 #: :func:`_fly`'s dispatcher, even while ``stviz._jit.run_interpreted`` has swapped the global out
 _LOOP_OF = {"fly": _fly}
 #: CPU seconds each job takes to compile cold (measured on the 2-core machine the bench runs on), and
 #: what a helper process costs before it compiles (interpreter, numba and stviz imports)
-_COMPILE_COST = {"loop": 2.1, "plant": 1.8, "lane": 2.3}
+_COMPILE_COST = {"loop": 1.9, "plant": 2.1, "lane": 2.7, "sums": 0.9}
 _HELPER_START = 0.4
 
 
@@ -1282,7 +1300,7 @@ def run_batch(
     steps = np.zeros(n, dtype=np.int64)
     codes = np.zeros(n, dtype=np.int64)
 
-    def fly(a: int, b: int, fns: tuple[Any, Any]) -> None:
+    def fly(a: int, b: int, fns: tuple[Any, Any, Any]) -> None:
         _fly(
             xs[a:b], cs[a:b], Gs[a:b], Ps[a:b], Rs[a:b], wind, wis[a:b], tau, tis[a:b],
             Ms[a:b], SSs[a:b], noise, nis[a:b], 0, 0, int(n_steps), float(period), int(substeps),

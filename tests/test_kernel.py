@@ -347,7 +347,7 @@ from stviz import kernel as K
 from stviz.control import laws
 from stviz.presets import load_preset
 from stviz.sim import Simulation
-first = K._split([K._LOOP, K.PLANT, ("lane", K.CTRL_ST, False)])
+first = K._split([K._LOOP, K.PLANT, K.SUMS, ("lane", K.CTRL_ST, False)])
 p = load_preset("paper-sim", ["sim.duration=0.5"])
 sim = Simulation(p, "super-twisting")
 sim.run()
@@ -366,8 +366,8 @@ print(json.dumps(out))
 @pytest.mark.slow
 @pytest.mark.parametrize("processes", ["2", "1"])
 def test_a_cold_kernel_compiles_only_what_it_flies_in_two_processes(tmp_path, processes):
-    """With an empty numba cache the first run compiles the loop, the plant and its one controller
-    (the other laws are pruned, not compiled); in two processes the helper's share comes from the
+    """With an empty numba cache the first run compiles the loop, the plant, the metric sums and its
+    one controller (the other laws are pruned, not compiled); in two processes the helper's share comes from the
     cache it filled, nothing else does; the flights equal this process's."""
     import json
     import os
@@ -386,7 +386,7 @@ def test_a_cold_kernel_compiles_only_what_it_flies_in_two_processes(tmp_path, pr
                           cwd=root, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert out["pieces"] == [["lane", K.CTRL_ST, False], ["plant"]]
+    assert out["pieces"] == [["lane", K.CTRL_ST, False], ["plant"], ["sums"]]
     assert out["other_laws"] == {"pd_axis": 0, "pid_axis": 0, "first_order_smc": 0}
     here, there = out["split"]
     assert here and there  # the first compile is shared between the processes
