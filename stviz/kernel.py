@@ -864,7 +864,7 @@ def _fly(
 
 # --- the pieces, compiled on first use; the first compile in two processes ---------------
 #: ``STVIZ_COMPILE_PROCESSES``: 1 compiles a cold kernel in this process alone, 2 with a helper
-#: process whatever the load; unset: with the helper when a core is idle
+#: process whatever the load; unset: with the helper when a second core is idle (measured over 0.1 s)
 COMPILE_PROCESSES_ENV = "STVIZ_COMPILE_PROCESSES"
 PLANT = ("plant",)  #: the key of the plant piece; a controller's is ("lane", ctrl_id, sensed)
 SUMS = ("sums",)  #: the key of the metric sums' piece
@@ -944,7 +944,7 @@ def built_pieces() -> list[tuple[Any, ...]]:
 def prepare(keys: Sequence[tuple[Any, ...]]) -> int:
     """Compile (or load from numba's cache) the loop, the plant and the controller pieces ``keys``.
 
-    With a cold cache and an idle core the compile splits over two processes: a helper process
+    With a cold cache and a second core idle the compile splits over two processes: a helper process
     compiles its share into numba's cache while this one compiles the rest, then loads the
     helper's share from the cache (``STVIZ_COMPILE_PROCESSES=2`` uses the helper whatever the
     load, ``=1`` never). If the helper fails, this process compiles what it lacks. Returns how
@@ -1007,16 +1007,34 @@ def _split(jobs: list[tuple[Any, ...]]) -> tuple[list[Any], list[Any]]:
     )
 
 
-def _busy_cores() -> float:
-    """Runnable tasks besides this one, now (/proc/loadavg's running count; else the 1-minute load)."""
+def _idle_cores(window: float = 0.1) -> float:
+    """How many cores were idle over the next ``window`` s (/proc/stat; the usable cores where unknown).
+
+    Measured, not the load average: a 1-minute average lags a machine that just went quiet or busy,
+    and the count of runnable tasks includes this process's own threads.
+    """
+    import time
+
+    def sample() -> tuple[int, int]:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+        return sum(fields[:8]), fields[3] + fields[4]  # all time (without guest), idle + iowait
+
     try:
-        with open("/proc/loadavg") as f:
-            return max(0.0, float(f.read().split()[3].split("/")[0]) - 1.0)
-    except (OSError, IndexError, ValueError):  # pragma: no cover - not Linux
-        try:
-            return os.getloadavg()[0]
-        except (AttributeError, OSError):
-            return 0.0
+        total0, idle0 = sample()
+        time.sleep(window)
+        total1, idle1 = sample()
+        cores = os.cpu_count() or 1
+    except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
+        return float(_usable_cores())
+    return cores * (idle1 - idle0) / max(1, total1 - total0)
+
+
+def _usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
 
 
 def _start_helper(jobs: Sequence[tuple[Any, ...]]) -> Any:
@@ -1027,15 +1045,11 @@ def _start_helper(jobs: Sequence[tuple[Any, ...]]) -> Any:
 
     from stviz._jit import kernel_cache_is_cold
 
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
     asked = os.environ.get(COMPILE_PROCESSES_ENV, "").strip()
-    if asked == "1" or cores < 2 or not kernel_cache_is_cold():
+    if asked == "1" or _usable_cores() < 2 or not kernel_cache_is_cold():
         return None
-    if asked != "2" and _busy_cores() > cores - 1:
-        return None  # no idle core: the helper would only take this process's share and add its start-up
+    if asked != "2" and _idle_cores() < 1.5:
+        return None  # no second idle core: the helper would only share this process's and add its start-up
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parent.parent)  # this stviz, whether installed or not
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
