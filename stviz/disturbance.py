@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import math
+import mmap
 import threading
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -215,7 +216,7 @@ def wind_draws(
     if fresh is not None and len(todo) == len(seeds):
         out = fresh  # every seed new and distinct: the draw is the batch
     else:
-        out = np.empty((len(seeds), n, 3))
+        out = _fresh_winds(len(seeds), n)
         at = {s: i for i, s in enumerate(todo)}
         for i, (s, hit) in enumerate(zip(seeds, kept, strict=True)):
             out[i] = hit[0] if hit is not None else fresh[at[s]]  # type: ignore[index]
@@ -227,6 +228,8 @@ def wind_draws(
 
 #: bytes of Dryden draws kept between calls (a 40 s seed at 10 ms is 96 kB; 1,000 of them 96 MB)
 WIND_CACHE_BYTES = 256 * 2**20
+#: a batch's winds this large get a mapping of their own (numpy advises huge pages from 4 MiB)
+_MAPPED_FROM_BYTES = 2**22
 #: seeds drawn together: their noise, filtered rows and winds stay in one core's cache
 _DRAW_CHUNK = 8
 
@@ -243,6 +246,22 @@ def clear_wind_cache() -> None:
     with _wind_lock:
         _wind_cache.clear()
         _wind_cache_bytes = 0
+
+
+def _fresh_winds(s: int, n: int) -> NDArray[np.float64]:
+    """An uninitialised (s, n, 3) float array for a batch's winds, in small pages when it is large.
+
+    numpy asks the kernel for transparent huge pages on large arrays; on a first touch
+    the kernel may then compact memory to find them, which cost the first cold batches
+    of a process 0.2-0.3 s of system time each here (1,000 seeds x 35 s is 84 MB). A
+    private anonymous mapping without that advice is faulted in 4 kB pages: 10-20 ms
+    more CPU than huge pages that come free at once, and never the stall.
+    """
+    nbytes = s * n * 3 * 8
+    if nbytes < _MAPPED_FROM_BYTES or not hasattr(mmap, "MAP_PRIVATE"):  # small, or not a POSIX mmap
+        return np.empty((s, n, 3))
+    buf = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE)
+    return np.frombuffer(buf, dtype=np.float64).reshape(s, n, 3)
 
 
 def _keep_winds(spec: WindSpec, n: int, dt: float, seeds: list[int], drawn: NDArray[np.float64]) -> None:
@@ -291,7 +310,7 @@ def _draw_dryden(
     d = math.radians(spec.direction_deg)
     along = np.array([math.cos(d), math.sin(d), 0.0])
     frame = np.array([along, [-along[1], along[0], 0.0], [0.0, 0.0, 1.0]])  # as wind_shape
-    out = np.empty((len(seeds), n, 3))
+    out = _fresh_winds(len(seeds), n)
 
     def chunk(first: int) -> None:
         m = min(len(seeds), first + _DRAW_CHUNK) - first

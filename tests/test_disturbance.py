@@ -234,3 +234,20 @@ def test_only_a_dryden_batch_loads_the_compiled_pass():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.split() == ["False", "True"]
+
+
+def test_a_batch_in_a_mapping_of_its_own_is_the_same_read_only_winds(monkeypatch):
+    """Large batches are drawn into a private mapping (small pages): the same bits, read-only, flown alike."""
+    from stviz import disturbance as D
+
+    spec = WindSpec(model="dryden", speed=3.0, direction_deg=45.0)
+    seeds = [5, 1, *range(60, 75)]
+    monkeypatch.setattr(D, "_MAPPED_FROM_BYTES", 0)
+    D.clear_wind_cache()
+    got = D.wind_draws(spec, 4.0, 0.01, seeds, threads=2)
+    assert got.view(np.uint64).tobytes() == _one_by_one(spec, 4.0, 0.01, seeds).view(np.uint64).tobytes()
+    with pytest.raises(ValueError):
+        got[0, 0, 0] = 1.0
+    mixed = D.wind_draws(spec, 4.0, 0.01, [1, 99, 5])  # kept rows and a new seed, copied into another
+    assert np.array_equal(mixed, _one_by_one(spec, 4.0, 0.01, [1, 99, 5]))
+    D.clear_wind_cache()
