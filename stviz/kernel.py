@@ -1,6 +1,7 @@
 """One compiled loop for the live path, single runs and batch sweeps.
 
-The controller glue of :func:`_control_lane` does exactly what
+The controller glue of a controller piece (:func:`_lane_piece`: :func:`_observe`, a
+``_law_*``, :func:`_lane_out`) does exactly what
 :meth:`stviz.sim.Simulation.step` does for one control period with the Python
 controllers (reference sample, heading-frame observation, altitude and yaw
 loops, the chosen horizontal law, mixing), on packed float vectors instead of
@@ -35,8 +36,8 @@ vehicle parameters ``stviz.model.P_*`` (``VehicleParams.as_array``), a trace
 row ``C_*`` (= ``stviz.sim.TRACE_COLUMNS``), metrics ``SIDE_*`` (=
 ``stviz.analysis.METRIC_NAMES``), the controller side ``stviz.sensors.SIDE_*``
 (what the controllers believe and how they measure: a controller piece with
-sensors on hands ``stviz.sensors.measure``'s measured state to
-:func:`_control_lane`, one with sensors off the lane's true state). Controller ids are positions
+sensors on observes ``stviz.sensors.measure``'s measured state, one with sensors
+off the lane's true state). Controller ids are positions
 in ``stviz.control.BUILTINS``.
 
 numba's cache keys a compiled function on its own source file only: the
@@ -175,17 +176,12 @@ if JIT_ACTIVE:
         # would translate and type the body again at every call site, which costs compile time
         return numba.njit(**_OPTIONS, forceinline=True, no_cpython_wrapper=True)(func)
 
-    def _kjit_unrolled(func: Any) -> Any:
-        # inlined by numba into its (one) caller before typing, so that a branch on a constant the
-        # caller passes is pruned: each controller's piece types and compiles only its own law
-        return numba.njit(**_OPTIONS, inline="always")(func)
-
 else:  # pragma: no cover - exercised with STVIZ_JIT=0
 
     def _kjit(func: Any) -> Any:
         return func
 
-    _kjit_inline = _kjit_inner = _kjit_unrolled = _kjit
+    _kjit_inline = _kjit_inner = _kjit
 
 
 # --- compiled pieces, called through C function pointers ---------------------------------
@@ -394,28 +390,28 @@ def _b(B: NDArray[np.float64], row: int, lane: int) -> float:
 
 
 # --- one control instant of one lane ------------------------------------------------
-@_kjit_unrolled
-def _control_lane(
-    B: NDArray[np.float64],
-    lane: int,
-    ctrl_id: int,
-    k: int,
-    period: float,
-    row_out: NDArray[np.float64],
-    xm: tuple[float, ...],
-) -> None:
-    """The controller at control instant ``k`` for ``lane`` of block ``B``: what ``Simulation.step()`` does
-    before it integrates.
+# What ``Simulation.step()`` does before it integrates, in three parts that the controller pieces
+# (:func:`_lane_piece`) put together: the observation (:func:`_observe`, common to every
+# controller), the controller's horizontal law (``_law_*``) and the output (:func:`_lane_out`:
+# mixing and the trace row). Each part compiles once, whichever pieces use it.
 
-    Samples the reference at t = k * period, observes the lane's state in the
-    heading frame, runs the altitude and yaw loops and the horizontal law
-    ``ctrl_id`` (``CTRL_*``), mixes, and writes the rotor command into the
-    lane's rows B_F, its new controller state into rows KB_CS and the trace row
-    (ROW_SIZE,) of that instant into ``row_out``. The controller sees ``xm``
-    (17-tuple: the lane's state, or what ``stviz.sensors.measure`` made of it)
-    and believes the model of rows KB_SIDE; the trace row holds the true state.
+#: what :func:`_observe` returns, by position
+(O_T, O_G, O_IYY, O_IXX, O_RX, O_RY, O_RZ, O_ROLL, O_PITCH, O_YAW, O_DROLL, O_DPITCH, O_RA0, O_RA1,
+ O_EX1, O_EX2, O_EX3, O_EX4, O_EY1, O_EY2, O_EY3, O_EY4, O_THRUST, O_TAUZ,
+ O_KX1, O_KX2, O_KX3, O_KY1, O_KY2, O_KY3, O_SX, O_SY, O_WX, O_WY) = range(34)  # fmt: skip
+
+
+@_kjit_inline
+def _observe(
+    B: NDArray[np.float64], ln: int, k: int, period: float, xm: tuple[float, ...]
+) -> tuple[float, ...]:
+    """The common part of a control instant ``k`` of lane ``ln``: reference, observation, altitude and yaw.
+
+    Samples the reference at t = k * period, observes what the controller sees, ``xm`` (17-tuple:
+    the lane's state, or what ``stviz.sensors.measure`` made of it), in the heading frame, runs the
+    altitude and yaw loops and the sliding variables; returns the ``O_*`` tuple the laws and
+    :func:`_lane_out` read. The controller believes the model of rows KB_SIDE.
     """
-    ln = lane
     t = k * period
     g = _b(B, B_P + P_G, ln)
     iyy, ixx = _b(B, KB_SIDE + SIDE_IYY, ln), _b(B, KB_SIDE + SIDE_IXX, ln)
@@ -432,7 +428,6 @@ def _control_lane(
     rz = _b(B, KB_R + R_ALT, ln)
 
     # observation in the heading frame (stviz.control.base.observe), of what the controller sees
-    x = lane_state(B, ln)
     roll, pitch, yaw = euler_from_quat(xm[6], xm[7], xm[8], xm[9])
     droll, dpitch, dyaw = euler_rates(roll, pitch, xm[10], xm[11], xm[12])
     c, s = math.cos(yaw), math.sin(yaw)
@@ -467,74 +462,123 @@ def _control_lane(
 
     # the controller's integral state as this instant's law uses it (super-twisting's w), for the trace
     w_x, w_y = _b(B, KB_CS + 0, ln), _b(B, KB_CS + 1, ln)
+    return (
+        t, g, iyy, ixx, rx, ry, rz, roll, pitch, yaw, droll, dpitch, ra0, ra1,
+        ex1, ex2, ex3, ex4, ey1, ey2, ey3, ey4, thrust, tau_z,
+        kx1, kx2, kx3, ky1, ky2, ky3, s_x, s_y, w_x, w_y,
+    )  # fmt: skip
 
-    # horizontal law: (x-axis torque on pitch, y-axis torque on roll)
-    if ctrl_id == CTRL_PD:
-        akp, akd, tilt = (
-            _b(B, KB_G + G_PDA_KP, ln),
-            _b(B, KB_G + G_PDA_KD, ln),
-            _b(B, KB_G + G_PDA_MAX_TILT, ln),
-        )
-        tau_xaxis = pd_axis(
-            SIGMA_X, g, iyy, ex1, ex2, ra0, pitch, dpitch,
-            _b(B, KB_G + G_PDX_KP, ln), _b(B, KB_G + G_PDX_KD, ln), akp, akd, tilt,
-        )  # fmt: skip
-        tau_yaxis = pd_axis(
-            SIGMA_Y, g, ixx, ey1, ey2, ra1, roll, droll,
-            _b(B, KB_G + G_PDY_KP, ln), _b(B, KB_G + G_PDY_KD, ln), akp, akd, tilt,
-        )  # fmt: skip
-    elif ctrl_id == CTRL_PID:
-        akp, aki, akd, tilt = (
-            _b(B, KB_G + G_PIDA_KP, ln),
-            _b(B, KB_G + G_PIDA_KI, ln),
-            _b(B, KB_G + G_PIDA_KD, ln),
-            _b(B, KB_G + G_PIDA_MAX_TILT, ln),
-        )
-        tau_max = torque_limit(thrust, _b(B, B_P + P_ARM, ln), _b(B, B_P + P_FMAX, ln))
-        cs0, cs1 = (KB_CS + 0) * LANES + ln, (KB_CS + 1) * LANES + ln
-        cs2, cs3 = (KB_CS + 2) * LANES + ln, (KB_CS + 3) * LANES + ln
-        tau_xaxis, B[cs0], B[cs2] = pid_axis(
-            SIGMA_X, g, iyy, ex1, ex2, ra0, pitch, dpitch,
-            _b(B, KB_G + G_PIDX_KP, ln), _b(B, KB_G + G_PIDX_KI, ln), _b(B, KB_G + G_PIDX_KD, ln),
-            akp, aki, akd, tilt, tau_max, B[cs0], B[cs2], period,
-        )  # fmt: skip
-        tau_yaxis, B[cs1], B[cs3] = pid_axis(
-            SIGMA_Y, g, ixx, ey1, ey2, ra1, roll, droll,
-            _b(B, KB_G + G_PIDY_KP, ln), _b(B, KB_G + G_PIDY_KI, ln), _b(B, KB_G + G_PIDY_KD, ln),
-            akp, aki, akd, tilt, tau_max, B[cs1], B[cs3], period,
-        )  # fmt: skip
-    else:
-        kappa_x = SIGMA_X * g / iyy
-        kappa_y = SIGMA_Y * g / ixx
-        if ctrl_id == CTRL_ST:
-            cs0, cs1 = (KB_CS + 0) * LANES + ln, (KB_CS + 1) * LANES + ln
-            cs2, cs3 = (KB_CS + 2) * LANES + ln, (KB_CS + 3) * LANES + ln
-            implicit = _b(B, KB_G + G_ST_IMPLICIT, ln) != 0.0
-            saturated = _b(B, KB_G + G_ST_SATURATED, ln) != 0.0
-            tau_max = (
-                torque_limit(thrust, _b(B, B_P + P_ARM, ln), _b(B, B_P + P_FMAX, ln)) if saturated else 0.0
-            )
-            tau_xaxis, s_x, B[cs0], B[cs2] = super_twisting_axis(
-                ex1, ex2, ex3, ex4, _b(B, KB_G + G_STX_K0, ln), kx1, kx2, kx3,
-                _b(B, KB_G + G_STX_G1, ln), _b(B, KB_G + G_STX_G2, ln), kappa_x,
-                B[cs0], B[cs2], period, implicit, saturated, tau_max,
-            )  # fmt: skip
-            tau_yaxis, s_y, B[cs1], B[cs3] = super_twisting_axis(
-                ey1, ey2, ey3, ey4, _b(B, KB_G + G_STY_K0, ln), ky1, ky2, ky3,
-                _b(B, KB_G + G_STY_G1, ln), _b(B, KB_G + G_STY_G2, ln), kappa_y,
-                B[cs1], B[cs3], period, implicit, saturated, tau_max,
-            )  # fmt: skip
-        else:
-            smooth = ctrl_id == CTRL_SMC_TANH
-            nu_x = first_order_smc(
-                s_x, _b(B, KB_G + G_SMCX_GAIN, ln), _b(B, KB_G + G_SMCX_EPS, ln) if smooth else 0.0
-            )
-            nu_y = first_order_smc(
-                s_y, _b(B, KB_G + G_SMCY_GAIN, ln), _b(B, KB_G + G_SMCY_EPS, ln) if smooth else 0.0
-            )
-            tau_xaxis = (-equivalent_term(ex2, ex3, ex4, kx1, kx2, kx3) + nu_x) / kappa_x
-            tau_yaxis = (-equivalent_term(ey2, ey3, ey4, ky1, ky2, ky3) + nu_y) / kappa_y
 
+# the horizontal laws: (x-axis torque on pitch, y-axis torque on roll, s_x, s_y)
+@_kjit_inline
+def _law_pd(B: NDArray[np.float64], ln: int, o: tuple[float, ...]) -> tuple[float, float, float, float]:
+    """PD (``stviz.control.pd``) on observation ``o``."""
+    g = o[O_G]
+    akp, akd, tilt = (
+        _b(B, KB_G + G_PDA_KP, ln),
+        _b(B, KB_G + G_PDA_KD, ln),
+        _b(B, KB_G + G_PDA_MAX_TILT, ln),
+    )
+    tau_xaxis = pd_axis(
+        SIGMA_X, g, o[O_IYY], o[O_EX1], o[O_EX2], o[O_RA0], o[O_PITCH], o[O_DPITCH],
+        _b(B, KB_G + G_PDX_KP, ln), _b(B, KB_G + G_PDX_KD, ln), akp, akd, tilt,
+    )  # fmt: skip
+    tau_yaxis = pd_axis(
+        SIGMA_Y, g, o[O_IXX], o[O_EY1], o[O_EY2], o[O_RA1], o[O_ROLL], o[O_DROLL],
+        _b(B, KB_G + G_PDY_KP, ln), _b(B, KB_G + G_PDY_KD, ln), akp, akd, tilt,
+    )  # fmt: skip
+    return tau_xaxis, tau_yaxis, o[O_SX], o[O_SY]
+
+
+@_kjit_inline
+def _law_pid(
+    B: NDArray[np.float64], ln: int, o: tuple[float, ...], period: float
+) -> tuple[float, float, float, float]:
+    """PID (``stviz.control.pid``) on observation ``o``; updates its integrals in rows KB_CS."""
+    g, thrust = o[O_G], o[O_THRUST]
+    akp, aki, akd, tilt = (
+        _b(B, KB_G + G_PIDA_KP, ln),
+        _b(B, KB_G + G_PIDA_KI, ln),
+        _b(B, KB_G + G_PIDA_KD, ln),
+        _b(B, KB_G + G_PIDA_MAX_TILT, ln),
+    )
+    tau_max = torque_limit(thrust, _b(B, B_P + P_ARM, ln), _b(B, B_P + P_FMAX, ln))
+    cs0, cs1 = (KB_CS + 0) * LANES + ln, (KB_CS + 1) * LANES + ln
+    cs2, cs3 = (KB_CS + 2) * LANES + ln, (KB_CS + 3) * LANES + ln
+    tau_xaxis, B[cs0], B[cs2] = pid_axis(
+        SIGMA_X, g, o[O_IYY], o[O_EX1], o[O_EX2], o[O_RA0], o[O_PITCH], o[O_DPITCH],
+        _b(B, KB_G + G_PIDX_KP, ln), _b(B, KB_G + G_PIDX_KI, ln), _b(B, KB_G + G_PIDX_KD, ln),
+        akp, aki, akd, tilt, tau_max, B[cs0], B[cs2], period,
+    )  # fmt: skip
+    tau_yaxis, B[cs1], B[cs3] = pid_axis(
+        SIGMA_Y, g, o[O_IXX], o[O_EY1], o[O_EY2], o[O_RA1], o[O_ROLL], o[O_DROLL],
+        _b(B, KB_G + G_PIDY_KP, ln), _b(B, KB_G + G_PIDY_KI, ln), _b(B, KB_G + G_PIDY_KD, ln),
+        akp, aki, akd, tilt, tau_max, B[cs1], B[cs3], period,
+    )  # fmt: skip
+    return tau_xaxis, tau_yaxis, o[O_SX], o[O_SY]
+
+
+@_kjit_inline
+def _law_st(
+    B: NDArray[np.float64], ln: int, o: tuple[float, ...], period: float
+) -> tuple[float, float, float, float]:
+    """Super-twisting (``stviz.control.super_twisting``) on observation ``o``; updates w in rows KB_CS."""
+    kappa_x = SIGMA_X * o[O_G] / o[O_IYY]
+    kappa_y = SIGMA_Y * o[O_G] / o[O_IXX]
+    cs0, cs1 = (KB_CS + 0) * LANES + ln, (KB_CS + 1) * LANES + ln
+    cs2, cs3 = (KB_CS + 2) * LANES + ln, (KB_CS + 3) * LANES + ln
+    implicit = _b(B, KB_G + G_ST_IMPLICIT, ln) != 0.0
+    saturated = _b(B, KB_G + G_ST_SATURATED, ln) != 0.0
+    tau_max = torque_limit(o[O_THRUST], _b(B, B_P + P_ARM, ln), _b(B, B_P + P_FMAX, ln)) if saturated else 0.0
+    tau_xaxis, s_x, B[cs0], B[cs2] = super_twisting_axis(
+        o[O_EX1], o[O_EX2], o[O_EX3], o[O_EX4], _b(B, KB_G + G_STX_K0, ln), o[O_KX1], o[O_KX2], o[O_KX3],
+        _b(B, KB_G + G_STX_G1, ln), _b(B, KB_G + G_STX_G2, ln), kappa_x,
+        B[cs0], B[cs2], period, implicit, saturated, tau_max,
+    )  # fmt: skip
+    tau_yaxis, s_y, B[cs1], B[cs3] = super_twisting_axis(
+        o[O_EY1], o[O_EY2], o[O_EY3], o[O_EY4], _b(B, KB_G + G_STY_K0, ln), o[O_KY1], o[O_KY2], o[O_KY3],
+        _b(B, KB_G + G_STY_G1, ln), _b(B, KB_G + G_STY_G2, ln), kappa_y,
+        B[cs1], B[cs3], period, implicit, saturated, tau_max,
+    )  # fmt: skip
+    return tau_xaxis, tau_yaxis, s_x, s_y
+
+
+@_kjit_inline
+def _law_smc(
+    B: NDArray[np.float64], ln: int, o: tuple[float, ...], smooth: bool
+) -> tuple[float, float, float, float]:
+    """First-order sliding mode (``stviz.control.smc``, sign, or tanh if ``smooth``) on observation ``o``."""
+    kappa_x = SIGMA_X * o[O_G] / o[O_IYY]
+    kappa_y = SIGMA_Y * o[O_G] / o[O_IXX]
+    s_x, s_y = o[O_SX], o[O_SY]
+    nu_x = first_order_smc(
+        s_x, _b(B, KB_G + G_SMCX_GAIN, ln), _b(B, KB_G + G_SMCX_EPS, ln) if smooth else 0.0
+    )
+    nu_y = first_order_smc(
+        s_y, _b(B, KB_G + G_SMCY_GAIN, ln), _b(B, KB_G + G_SMCY_EPS, ln) if smooth else 0.0
+    )
+    tau_xaxis = (
+        -equivalent_term(o[O_EX2], o[O_EX3], o[O_EX4], o[O_KX1], o[O_KX2], o[O_KX3]) + nu_x
+    ) / kappa_x
+    tau_yaxis = (
+        -equivalent_term(o[O_EY2], o[O_EY3], o[O_EY4], o[O_KY1], o[O_KY2], o[O_KY3]) + nu_y
+    ) / kappa_y
+    return tau_xaxis, tau_yaxis, s_x, s_y
+
+
+@_kjit_inline
+def _lane_out(
+    B: NDArray[np.float64],
+    ln: int,
+    row_out: NDArray[np.float64],
+    o: tuple[float, ...],
+    law: tuple[float, float, float, float],
+) -> None:
+    """Mix the law's torques ``law`` into the rotor command (rows B_F) and write the trace row
+    (ROW_SIZE,) of this instant into ``row_out``: the true state, the reference, the commands."""
+    tau_xaxis, tau_yaxis, s_x, s_y = law
+    thrust, tau_z = o[O_THRUST], o[O_TAUZ]
+    x = lane_state(B, ln)
     f1, f2, f3, f4 = mix_values(
         thrust,
         tau_yaxis,
@@ -544,15 +588,16 @@ def _control_lane(
         _b(B, B_P + P_YAW, ln),
         _b(B, B_P + P_FMAX, ln),
     )
-    o = B_F * LANES + ln
-    B[o], B[o + LANES], B[o + 2 * LANES], B[o + 3 * LANES] = f1, f2, f3, f4
+    o_f = B_F * LANES + ln
+    B[o_f], B[o_f + LANES], B[o_f + 2 * LANES], B[o_f + 3 * LANES] = f1, f2, f3, f4
 
     # the trace row of this instant (stviz.sim.Simulation._row): the true state
+    roll, pitch, yaw = o[O_ROLL], o[O_PITCH], o[O_YAW]
     if _b(B, KB_SIDE + SIDE_ON, ln) != 0.0:
         roll, pitch, yaw = euler_from_quat(x[6], x[7], x[8], x[9])
-    row_out[C_T] = t
+    row_out[C_T] = o[O_T]
     row_out[C_X], row_out[C_Y], row_out[C_Z] = x[0], x[1], x[2]
-    row_out[C_XREF], row_out[C_YREF], row_out[C_ZREF] = rx, ry, rz
+    row_out[C_XREF], row_out[C_YREF], row_out[C_ZREF] = o[O_RX], o[O_RY], o[O_RZ]
     row_out[C_VX], row_out[C_VY], row_out[C_VZ] = x[3], x[4], x[5]
     row_out[C_ROLL], row_out[C_PITCH], row_out[C_YAW] = roll, pitch, yaw
     row_out[C_P], row_out[C_Q], row_out[C_R] = x[10], x[11], x[12]
@@ -563,7 +608,7 @@ def _control_lane(
     for i in range(3):
         row_out[C_WINDX + i] = _b(B, B_W0 + i, ln)
     row_out[C_DISTX], row_out[C_DISTX + 1] = _b(B, B_T0, ln), _b(B, B_T0 + 1, ln)
-    row_out[C_WX], row_out[C_WX + 1] = w_x, w_y
+    row_out[C_WX], row_out[C_WX + 1] = o[O_WX], o[O_WY]
     for i in range(4):
         row_out[C_ROTOR1 + i] = x[13 + i]
 
@@ -723,7 +768,17 @@ def _lane_piece(ctrl_id: int, sensed: bool) -> Any:
             xs = measure(
                 xs, _view(pm, SIDE_SIZE), _view(pss, ss_w), _view2(pn, n_rows, NOISE_SIZE), k, period
             )
-        _control_lane(B, ln, ctrl_id, k, period, _row_of(B, ln), xs)
+        o = _observe(B, ln, k, period, xs)
+        # ctrl_id is a constant of the compiled piece: numba prunes the other branches before typing
+        if ctrl_id == CTRL_PD:
+            law = _law_pd(B, ln, o)
+        elif ctrl_id == CTRL_PID:
+            law = _law_pid(B, ln, o, period)
+        elif ctrl_id == CTRL_ST:
+            law = _law_st(B, ln, o, period)
+        else:
+            law = _law_smc(B, ln, o, ctrl_id == CTRL_SMC_TANH)
+        _lane_out(B, ln, _row_of(B, ln), o, law)
 
     return lane
 
