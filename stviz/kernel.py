@@ -1035,7 +1035,7 @@ _LOOP = ("loop",)  #: the compile job of :func:`_fly` itself
 _LOOP_OF = {"fly": _fly}
 #: CPU seconds each job takes to compile cold (measured on the 2-core machine the bench runs on), and
 #: what a helper process costs before it compiles (interpreter, numba and stviz imports)
-_COMPILE_COST = {"loop": 1.9, "plant": 2.1, "lane": 2.7, "sums": 0.9}
+_COMPILE_COST = {"loop": 1.8, "plant": 1.6, "lane": 2.4, "sums": 0.6}
 _HELPER_START = 0.4
 
 
