@@ -203,6 +203,16 @@ def _view2(p: Any, n: int, m: int) -> Any:
     return p
 
 
+def _view3(p: Any, n: int, m: int, r: int) -> Any:
+    """The (n, m, r) float64 array at C pointer ``p`` (compiled); ``p`` itself (interpreted)."""
+    return p
+
+
+def _viewi(p: Any, n: int) -> Any:
+    """The (n,) int64 array at C pointer ``p`` (compiled); ``p`` itself (interpreted)."""
+    return p
+
+
 if JIT_ACTIVE:
     from numba import carray as _carray
     from numba import types as _nt
@@ -230,6 +240,14 @@ if JIT_ACTIVE:
     @_overload(_view2, jit_options={"cache": True})
     def _ol_view2(p, n, m):  # type: ignore[no-untyped-def]
         return lambda p, n, m: _carray(p, (n, m))
+
+    @_overload(_view3, jit_options={"cache": True})
+    def _ol_view3(p, n, m, r):  # type: ignore[no-untyped-def]
+        return lambda p, n, m, r: _carray(p, (n, m, r))
+
+    @_overload(_viewi, jit_options={"cache": True})
+    def _ol_viewi(p, n):  # type: ignore[no-untyped-def]
+        return lambda p, n: _carray(p, (n,))
 
 
 # --- controller ids -------------------------------------------------------------
@@ -698,10 +716,11 @@ def _finish(acc: NDArray[np.float64], out: NDArray[np.float64]) -> None:
     out[M_MAX_ANGLE] = math.degrees(acc[_A_MAXANG])
 
 
-#: _fly's work array: the block (KB_ROWS rows), then LANES trace rows, then LANES x 2 metric sums
+#: _fly's work array: the block (KB_ROWS rows), then LANES trace rows, then LANES x 2 metric sums,
 _W_ROWS = KB_ROWS * LANES
 _W_ACC = _W_ROWS + LANES * ROW_SIZE
-_W_SIZE = _W_ACC + LANES * 2 * _A_SIZE
+_W_LIVE = _W_ACC + LANES * 2 * _A_SIZE  #: then LANES flags: 1.0 while the lane flies this instant
+_W_SIZE = _W_LIVE + LANES
 
 
 @_kjit_inline
@@ -722,26 +741,33 @@ def _imin(a: int, b: int) -> int:
     return a if a < b else b
 
 
-def _sums_piece(p: Any, ln: int, what: int, band_x: float, band_y: float, t_next: float, pout: Any) -> None:
-    """Lane ``ln``'s metric sums in _fly's work array at ``p`` (a piece of its own, as the plant is).
+def _sums_piece(p: Any, m: int, what: int, pbands: Any, t_next: float, pout: Any) -> None:
+    """The metric sums of lanes 0..m-1 in _fly's work array at ``p`` (a piece of its own, as the plant is).
 
-    ``what`` 0 resets them; 1 adds the lane's trace row of this instant (settling bands ``band_x``,
-    ``band_y`` m, next sample at ``t_next`` s); 2 writes its metrics (2, N_METRICS), x then y, at
-    ``pout``.
+    ``what`` 0 resets them; 1 adds each flying lane's trace row of this instant (settling bands
+    ``bands`` (m, 2) m at ``pbands``, next sample at ``t_next`` s); 2 writes their metrics
+    (m, 2, N_METRICS), x then y, at ``pout``.
     """
     B = _view(p, _W_SIZE)
-    ax, ay = _acc_of(B, 2 * ln), _acc_of(B, 2 * ln + 1)
-    if what == 0:
-        _acc_reset(ax)
-        _acc_reset(ay)
-    elif what == 1:
-        row = _row_of(B, ln)
-        _accumulate(ax, row[C_T], row[C_X] - row[C_XREF], row[C_TAUY], row[C_PITCH], band_x, t_next)
-        _accumulate(ay, row[C_T], row[C_Y] - row[C_YREF], row[C_TAUX], row[C_ROLL], band_y, t_next)
-    else:
-        out = _view2(pout, 2, N_METRICS)
-        _finish(ax, out[0])
-        _finish(ay, out[1])
+    for ln in range(m):
+        ax, ay = _acc_of(B, 2 * ln), _acc_of(B, 2 * ln + 1)
+        if what == 0:
+            _acc_reset(ax)
+            _acc_reset(ay)
+        elif what == 1:
+            if B[_W_LIVE + ln] != 0.0:
+                bands = _view2(pbands, m, 2)
+                row = _row_of(B, ln)
+                _accumulate(
+                    ax, row[C_T], row[C_X] - row[C_XREF], row[C_TAUY], row[C_PITCH], bands[ln, 0], t_next
+                )
+                _accumulate(
+                    ay, row[C_T], row[C_Y] - row[C_YREF], row[C_TAUX], row[C_ROLL], bands[ln, 1], t_next
+                )
+        else:
+            out = _view3(pout, m, 2, N_METRICS)
+            _finish(ax, out[ln, 0])
+            _finish(ay, out[ln, 1])
 
 
 # --- the pieces _fly calls -------------------------------------------------------------
@@ -751,34 +777,40 @@ def _plant_piece(p: Any, m: int, substeps: int, dt: float) -> None:
 
 
 def _lane_piece(ctrl_id: int, sensed: bool) -> Any:
-    """Controller ``ctrl_id`` at one instant of one lane, seeing a measured state if ``sensed``.
+    """Controller ``ctrl_id`` at one instant of each flying lane of a block, seeing a measured state if ``sensed``.
 
-    The piece (``lane(p, ln, k, period, pM, pSS, ss_width, pnoise, noise_rows)``) takes _fly's work
-    array at ``p`` and the lane's controller side: its settings row ``M[v]``, sensor state ``SS[v]``
-    and noise rows (pointers and sizes; read only when ``sensed``). ``ctrl_id`` and ``sensed`` are
-    constants of the compiled piece: its branches on them are pruned before typing.
+    The piece, ``lane(p, m, k, period, pM, pSS, ss_width, pnoise, n_noise, noise_rows, pnoise_idx)``,
+    takes _fly's work array at ``p`` (lanes 0..m-1, those flagged flying) and the block's
+    controller side: its settings rows ``M`` (m, SIDE_SIZE), sensor state ``SS`` (m, ss_width),
+    the noise (n_noise, noise_rows, NOISE_SIZE) and each lane's noise index (m,) (pointers and
+    sizes; read only when ``sensed``). ``ctrl_id`` and ``sensed`` are constants of the compiled
+    piece: its branches on them are pruned before typing.
     """
 
     def lane(
-        p: Any, ln: int, k: int, period: float, pm: Any, pss: Any, ss_w: int, pn: Any, n_rows: int
-    ) -> None:
+        p: Any, m: int, k: int, period: float, pm: Any, pss: Any, ss_w: int, pn: Any, n_noise: int,
+        n_rows: int, pni: Any,
+    ) -> None:  # fmt: skip
         B = _view(p, _W_SIZE)
-        xs = lane_state(B, ln)
-        if sensed:  # the controller sees what stviz.sensors.measure makes of the state
-            xs = measure(
-                xs, _view(pm, SIDE_SIZE), _view(pss, ss_w), _view2(pn, n_rows, NOISE_SIZE), k, period
-            )
-        o = _observe(B, ln, k, period, xs)
-        # ctrl_id is a constant of the compiled piece: numba prunes the other branches before typing
-        if ctrl_id == CTRL_PD:
-            law = _law_pd(B, ln, o)
-        elif ctrl_id == CTRL_PID:
-            law = _law_pid(B, ln, o, period)
-        elif ctrl_id == CTRL_ST:
-            law = _law_st(B, ln, o, period)
-        else:
-            law = _law_smc(B, ln, o, ctrl_id == CTRL_SMC_TANH)
-        _lane_out(B, ln, _row_of(B, ln), o, law)
+        for ln in range(m):
+            if B[_W_LIVE + ln] == 0.0:
+                continue
+            xs = lane_state(B, ln)
+            if sensed:  # the controller sees what stviz.sensors.measure makes of the state
+                M, SS = _view2(pm, m, SIDE_SIZE), _view2(pss, m, ss_w)
+                noise, idx = _view3(pn, n_noise, n_rows, NOISE_SIZE), _viewi(pni, m)
+                xs = measure(xs, M[ln], SS[ln], noise[idx[ln]], k, period)
+            o = _observe(B, ln, k, period, xs)
+            # ctrl_id is a constant of the compiled piece: numba prunes the other branches before typing
+            if ctrl_id == CTRL_PD:
+                law = _law_pd(B, ln, o)
+            elif ctrl_id == CTRL_PID:
+                law = _law_pid(B, ln, o, period)
+            elif ctrl_id == CTRL_ST:
+                law = _law_st(B, ln, o, period)
+            else:
+                law = _law_smc(B, ln, o, ctrl_id == CTRL_SMC_TANH)
+            _lane_out(B, ln, _row_of(B, ln), o, law)
 
     return lane
 
@@ -862,7 +894,10 @@ def _fly(
                 B[(KB_SIDE + i) * LANES + ln] = M[v, i]
             steps_out[v] = n_steps
             code_out[v] = DIV_NONE  # the lane flies while its code is DIV_NONE
-            sums(_address(B), ln, 0, 0.0, 0.0, 0.0, _address(B))
+        # the block's rows of the per-vehicle arrays the pieces read (C pointers when compiled)
+        pM, pSS, pnidx = _address(M[b0 : b0 + m]), _address(SS[b0 : b0 + m]), _address(noise_idx[b0 : b0 + m])
+        pbands, pmetrics = _address(bands[b0 : b0 + m]), _address(metrics[b0 : b0 + m])
+        sums(_address(B), m, 0, pbands, 0.0, pmetrics)
         live = m
         for j in range(n_steps):
             k = k0 + j
@@ -870,19 +905,23 @@ def _fly(
             ja, jb = _imin(i0, last_w), _imin(i0 + 1, last_w)
             ta, tb = _imin(i0, last_t), _imin(i0 + 1, last_t)
             for ln in range(m):
-                if code_out[b0 + ln] == DIV_NONE:
+                flying = code_out[b0 + ln] == DIV_NONE
+                B[_W_LIVE + ln] = 1.0 if flying else 0.0
+                if flying:
                     wi, ti = wind_idx[b0 + ln], tau_idx[b0 + ln]
                     for i in range(3):
                         B[(B_W0 + i) * LANES + ln] = wind[wi, ja, i]
                         B[(B_W1 + i) * LANES + ln] = wind[wi, jb, i]
                         B[(B_T0 + i) * LANES + ln] = tau[ti, ta, i]
                         B[(B_T1 + i) * LANES + ln] = tau[ti, tb, i]
-                    v = b0 + ln
-                    lane(
-                        _address(B), ln, k, period, _address(M[v]), _address(SS[v]), SS.shape[1],
-                        _address(noise[noise_idx[v]]), noise.shape[1],
-                    )  # fmt: skip
+            lane(
+                _address(B), m, k, period, pM, pSS, SS.shape[1], _address(noise), noise.shape[0],
+                noise.shape[1], pnidx,
+            )  # fmt: skip
             plant(_address(B), m, substeps, dt)
+            # the flying lanes' rows of this instant (t = k period, as the controller piece wrote it)
+            if with_metrics and k * period >= start:
+                sums(_address(B), m, 1, pbands, (k + 1) * period, pmetrics)
             for ln in range(m):
                 v = b0 + ln
                 if code_out[v] != DIV_NONE:
@@ -892,8 +931,6 @@ def _fly(
                 if with_trace:
                     for i in range(ROW_SIZE):
                         trace[v, j, i] = row[i]
-                if with_metrics and row[C_T] >= start:
-                    sums(_address(B), ln, 1, bands[v, 0], bands[v, 1], (k + 1) * period, _address(B))
                 if code != DIV_NONE:
                     steps_out[v] = j + 1
                     code_out[v] = code
@@ -913,8 +950,8 @@ def _fly(
                     x[v, i] = B[(B_X + i) * LANES + ln]
                 for i in range(CSTATE_SIZE):
                     cstate[v, i] = B[(KB_CS + i) * LANES + ln]
-            if with_metrics:
-                sums(_address(B), ln, 2, 0.0, 0.0, 0.0, _address(metrics[v]))
+        if with_metrics:
+            sums(_address(B), m, 2, pbands, 0.0, pmetrics)
 
 
 # --- the pieces, compiled on first use; the first compile in two processes ---------------
@@ -954,9 +991,9 @@ def _piece_signature(kind: str) -> Any:
     f8, i8, p8 = nt.float64, nt.int64, nt.CPointer(nt.float64)
     if kind == "plant":  # work array, lanes, RK4 steps, dt
         return nt.void(p8, i8, i8, f8)
-    if kind == "lane":  # work array, lane, instant, period, the lane's controller side
-        return nt.void(p8, i8, i8, f8, p8, p8, i8, p8, i8)
-    return nt.void(p8, i8, i8, f8, f8, f8, p8)  # work array, lane, what, bands, t_next, out
+    if kind == "lane":  # work array, lanes, instant, period, the block's controller side
+        return nt.void(p8, i8, i8, f8, p8, p8, i8, p8, i8, i8, nt.CPointer(i8))
+    return nt.void(p8, i8, i8, p8, f8, p8)  # work array, lanes, what, bands, t_next, out
 
 
 def _fly_signature() -> tuple[Any, ...]:
