@@ -62,7 +62,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from stviz._jit import JIT_ACTIVE
+from stviz._jit import JIT_ACTIVE, interpreted_active
 from stviz.analysis import METRIC_NAMES, settle_band
 from stviz.control import BUILTINS
 from stviz.control.base import STATE_SLOTS
@@ -203,6 +203,13 @@ def _view2(p: Any, n: int, m: int) -> Any:
     return p
 
 
+def _call(fn: Any, args: tuple[Any, ...]) -> None:
+    """Call piece ``fn`` on ``args``: compiled, ``fn`` is a C function's address (an int, which numba's
+    dispatcher types at no cost, where a cfunc object costs tens of microseconds a call); interpreted,
+    the piece's Python function."""
+    fn(*args)
+
+
 def _view3(p: Any, n: int, m: int, r: int) -> Any:
     """The (n, m, r) float64 array at C pointer ``p`` (compiled); ``p`` itself (interpreted)."""
     return p
@@ -240,6 +247,24 @@ if JIT_ACTIVE:
     @_overload(_view2, jit_options={"cache": True})
     def _ol_view2(p, n, m):  # type: ignore[no-untyped-def]
         return lambda p, n, m: _carray(p, (n, m))
+
+    @_intrinsic
+    def _call_address(typingctx: Any, addr: Any, args: Any) -> Any:
+        """Call the C function at address ``addr`` (void return) on the tuple ``args``."""
+        from llvmlite import ir
+
+        def codegen(context: Any, builder: Any, signature: Any, llargs: Any) -> Any:
+            address, values = llargs
+            fnty = ir.FunctionType(ir.VoidType(), [context.get_value_type(t) for t in args.types])
+            fnptr = builder.inttoptr(address, fnty.as_pointer())
+            builder.call(fnptr, [builder.extract_value(values, i) for i in range(len(args.types))])
+            return context.get_dummy_value()
+
+        return _nt.void(addr, args), codegen
+
+    @_overload(_call, jit_options={"cache": True})
+    def _ol_call(fn, args):  # type: ignore[no-untyped-def]
+        return lambda fn, args: _call_address(fn, args)
 
     @_overload(_view3, jit_options={"cache": True})
     def _ol_view3(p, n, m, r):  # type: ignore[no-untyped-def]
@@ -853,7 +878,7 @@ def _fly(
     :func:`run_batch` (N vehicles, metrics only, on several threads).
 
     Every vehicle flies controller ``lane`` over plant ``plant``, its metrics summed by ``sums``
-    (the pieces of :func:`pieces`: C function pointers compiled, Python functions interpreted). Per vehicle v: ``x`` (N, 17)
+    (the pieces of :func:`pieces`: C functions' addresses compiled, Python functions interpreted). Per vehicle v: ``x`` (N, 17)
     state and ``cstate`` (N, CSTATE_SIZE) controller state, both updated in place (at divergence
     they keep the diverged values); ``G`` (N, GAINS_SIZE);
     ``P`` (N, PARAM_SIZE); ``R`` (N, REF_SIZE); the wind ``wind[wind_idx[v]]``
@@ -897,7 +922,7 @@ def _fly(
         # the block's rows of the per-vehicle arrays the pieces read (C pointers when compiled)
         pM, pSS, pnidx = _address(M[b0 : b0 + m]), _address(SS[b0 : b0 + m]), _address(noise_idx[b0 : b0 + m])
         pbands, pmetrics = _address(bands[b0 : b0 + m]), _address(metrics[b0 : b0 + m])
-        sums(_address(B), m, 0, pbands, 0.0, pmetrics)
+        _call(sums, (_address(B), m, 0, pbands, 0.0, pmetrics))
         live = m
         for j in range(n_steps):
             k = k0 + j
@@ -914,14 +939,14 @@ def _fly(
                         B[(B_W1 + i) * LANES + ln] = wind[wi, jb, i]
                         B[(B_T0 + i) * LANES + ln] = tau[ti, ta, i]
                         B[(B_T1 + i) * LANES + ln] = tau[ti, tb, i]
-            lane(
+            _call(lane, (
                 _address(B), m, k, period, pM, pSS, SS.shape[1], _address(noise), noise.shape[0],
                 noise.shape[1], pnidx,
-            )  # fmt: skip
-            plant(_address(B), m, substeps, dt)
+            ))  # fmt: skip
+            _call(plant, (_address(B), m, substeps, dt))
             # the flying lanes' rows of this instant (t = k period, as the controller piece wrote it)
             if with_metrics and k * period >= start:
-                sums(_address(B), m, 1, pbands, (k + 1) * period, pmetrics)
+                _call(sums, (_address(B), m, 1, pbands, (k + 1) * period, pmetrics))
             for ln in range(m):
                 v = b0 + ln
                 if code_out[v] != DIV_NONE:
@@ -951,7 +976,7 @@ def _fly(
                 for i in range(CSTATE_SIZE):
                     cstate[v, i] = B[(KB_CS + i) * LANES + ln]
         if with_metrics:
-            sums(_address(B), m, 2, pbands, 0.0, pmetrics)
+            _call(sums, (_address(B), m, 2, pbands, 0.0, pmetrics))
 
 
 # --- the pieces, compiled on first use; the first compile in two processes ---------------
@@ -963,6 +988,9 @@ SUMS = ("sums",)  #: the key of the metric sums' piece
 _PIECES: dict[tuple[Any, ...], Any] = {}  #: key -> compiled piece (numba cfunc)
 _PY_PIECES: dict[tuple[Any, ...], Any] = {}  #: key -> its Python function (the interpreted kernel)
 _PIECES_LOCK = threading.RLock()
+#: controller key -> the addresses of its pieces, as :func:`pieces` hands them out (the cfuncs in
+#: _PIECES keep the machine code alive)
+_ADDRESSES: dict[tuple[Any, ...], tuple[int, int, int]] = {}
 
 
 def _piece_function(key: tuple[Any, ...]) -> Any:
@@ -1002,7 +1030,7 @@ def _fly_signature() -> tuple[Any, ...]:
 
     f8, i8 = nt.float64, nt.int64
     a2, a3, i1 = nt.Array(f8, 2, "C"), nt.Array(f8, 3, "C"), nt.Array(i8, 1, "C")
-    plant, lane, sums = (nt.FunctionType(_piece_signature(k)) for k in ("plant", "lane", "sums"))
+    plant = lane = sums = i8  # the pieces' addresses
     return (
         a2, a2, a2, a2, a2, a3, i1, a3, i1, a2, a2, a3, i1, i8, i8, i8, f8, i8, f8, f8, a2,
         a3, a3, i1, i1, plant, lane, sums,
@@ -1014,18 +1042,17 @@ def pieces(ctrl_id: int, sensed: bool) -> tuple[Any, Any, Any]:
 
     ``sensed``: the controller sees the sensors' measured state (``stviz.sensors.SIDE_ON``).
     Compiled on first use (the first run after install compiles only the controllers it flies),
-    the Python functions while ``stviz._jit.run_interpreted`` is in force.
+    the Python functions while ``stviz._jit.run_interpreted`` is in force. Compiled, what it hands
+    out are the pieces' C addresses (:func:`_call` calls them).
     """
-    from stviz._jit import interpreted_active
-
     key = ("lane", int(ctrl_id), bool(sensed))
     if not JIT_ACTIVE or interpreted_active():
         return _piece_function(PLANT), _piece_function(key), _piece_function(SUMS)
-    plant, lane, sums = _PIECES.get(PLANT), _PIECES.get(key), _PIECES.get(SUMS)
-    if plant is None or lane is None or sums is None:
+    got = _ADDRESSES.get(key)
+    if got is None:
         prepare([key])
-        plant, lane, sums = _PIECES[PLANT], _PIECES[key], _PIECES[SUMS]
-    return plant, lane, sums
+        got = _ADDRESSES[key] = (_PIECES[PLANT].address, _PIECES[key].address, _PIECES[SUMS].address)
+    return got
 
 
 def built_pieces() -> list[tuple[Any, ...]]:
