@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -10,6 +11,7 @@ import subprocess
 import sys
 import time
 import urllib.request
+from collections.abc import Iterator
 
 import pytest
 
@@ -102,17 +104,24 @@ def test_replay_summary_prints_json_without_a_server():
     assert bad.returncode == 2 and "/nonexistent.tlog" in bad.stderr
 
 
-def test_replay_serves_the_log_and_stops():
-    port = free_port()
-    proc, url = start("replay", str(SHARED / "data" / "vtol-sitl.tlog"), "--port", str(port), "--speed", "5")
+@contextlib.contextmanager
+def stopped_by_sigint(proc: subprocess.Popen[str]) -> Iterator[None]:
+    """Run the body, then send ``proc`` SIGINT and require a clean exit (status 0); kill it if either failed."""
     try:
-        with urllib.request.urlopen(url, timeout=10) as r:
-            assert r.status == 200
+        yield
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_replay_serves_the_log_and_stops():
+    port = free_port()
+    proc, url = start("replay", str(SHARED / "data" / "vtol-sitl.tlog"), "--port", str(port), "--speed", "5")
+    with stopped_by_sigint(proc):
+        with urllib.request.urlopen(url, timeout=10) as r:
+            assert r.status == 200
     assert port_is_free(port)
 
 
@@ -144,15 +153,10 @@ def test_serve_with_a_vehicle_flushes_its_recordings_on_sigterm(tmp_path):
 
 def test_serve_keeps_running_when_the_serial_device_is_missing():
     proc, url = start("serve", "--port", str(free_port()), "--mavlink", "/dev/ttyNOPE0", "--baud", "57600")
-    try:
+    with stopped_by_sigint(proc):
         with urllib.request.urlopen(url, timeout=10) as r:
             assert r.status == 200  # the dashboard serves; the link error is a notice, retried
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 0
-        assert "Traceback" not in proc.stderr.read()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    assert "Traceback" not in proc.stderr.read()
 
 
 def test_public_bind_warns():
@@ -172,10 +176,6 @@ def test_serve_stops_on_sigint_even_when_started_with_sigint_ignored():
     """A non-interactive shell's ``stviz serve &`` starts it with SIGINT ignored: kill -INT still stops it."""
     port = free_port()
     proc, _ = start("serve", "--port", str(port), sigint_ignored=True)
-    try:
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    with stopped_by_sigint(proc):
+        pass
     assert port_is_free(port)
