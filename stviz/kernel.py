@@ -23,11 +23,12 @@ side, which the compiler turns into SIMD across vehicles. A lane gives the same
 bits alone or with others beside it (no fused multiply-add: no fastmath), so a
 vehicle in a batch flies exactly as it does alone. :func:`run_batch` runs
 chunks of whole blocks on a thread pool; the compiled loop releases the GIL.
-The loop takes the plant and the controller as compiled pieces (numba ``cfunc``s,
-called through C function pointers; :func:`pieces`), so each compiles on its own: the
-first run after install compiles the loop, the plant and only the controllers it flies,
-each controller's law alone (its branches on the controller are pruned before typing),
-and with a cold cache and an idle core a helper process compiles part of it
+The loop takes the plant, the controller and the metric sums as compiled pieces
+(numba ``cfunc``s, called through their C addresses once per block and control
+period; :func:`pieces`), so each compiles on its own: the first run after install
+compiles the loop, the plant, the sums and only the controllers it flies, each
+controller's law alone (its branches on the controller are pruned before typing),
+and with a cold cache and a second idle core a helper process compiles part of it
 (:func:`prepare`).
 
 Packed layouts (indices are module constants): the gains vector ``G_*``
@@ -185,9 +186,9 @@ else:  # pragma: no cover - exercised with STVIZ_JIT=0
 
 
 # --- compiled pieces, called through C function pointers ---------------------------------
-# The loop (:func:`_fly`), the plant and each controller compile separately: :func:`_fly` takes the
-# plant and a controller as C function pointers (numba ``cfunc``s) over its work array, so the first
-# run compiles only the controller it flies, and a cold compile splits over two processes.
+# The loop (:func:`_fly`), the plant, the metric sums and each controller compile separately:
+# :func:`_fly` takes the others' C addresses (numba ``cfunc``s over its work array), so the first
+# run compiles only the controllers it flies, and a cold compile splits over two processes.
 def _address(a: Any) -> Any:
     """An array's data as a C pointer (compiled); the array itself (interpreted)."""
     return a
