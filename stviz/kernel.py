@@ -1460,12 +1460,10 @@ def run_batch(
             for f in [pool.submit(fly, *job) for job in jobs]:
                 f.result()
     if not ordered:  # back to the callers' order
-        back = np.empty_like(order)
-        back[order] = np.arange(n)
+        back = np.argsort(order)
         metrics, steps, codes, xs = metrics[back], steps[back], codes[back], xs[back]
-    x = xs
     div_time = np.where(codes != DIV_NONE, steps * float(period), np.nan)
-    return metrics, div_time, codes, x
+    return metrics, div_time, codes, xs
 
 
 def batch_threads() -> int:
