@@ -1075,8 +1075,9 @@ def prepare(keys: Sequence[tuple[Any, ...]]) -> int:
         if not todo:
             return 0
         jobs: list[Any] = ([] if _LOOP_OF["fly"].signatures else [_LOOP]) + todo
-        here, there = _split(jobs)
-        helper = _start_helper(there) if there else None
+        fork = _can_fork()
+        here, there = _split(jobs, _HELPER_START["fork" if fork else "spawn"])
+        helper = _start_helper(there, fork) if there else None
         if helper is None:
             here, there = jobs, []
         COMPILES.append((here, there))
@@ -1099,9 +1100,10 @@ _LOOP = ("loop",)  #: the compile job of :func:`_fly` itself
 #: :func:`_fly`'s dispatcher, even while ``stviz._jit.run_interpreted`` has swapped the global out
 _LOOP_OF = {"fly": _fly}
 #: CPU seconds each job takes to compile cold (measured on the 2-core machine the bench runs on), and
-#: what a helper process costs before it compiles (interpreter, numba and stviz imports)
+#: what a helper process costs before it compiles beyond what this process does (a fork: hardly
+#: anything; a new interpreter: its imports)
 _COMPILE_COST = {"loop": 1.8, "plant": 1.6, "lane": 2.4, "sums": 0.6}
-_HELPER_START = 0.4
+_HELPER_START = {"fork": 0.05, "spawn": 0.5}
 
 
 def _compile_jobs(jobs: Sequence[tuple[Any, ...]]) -> None:
@@ -1112,14 +1114,14 @@ def _compile_jobs(jobs: Sequence[tuple[Any, ...]]) -> None:
             _PIECES[job] = _compile_piece(job)
 
 
-def _split(jobs: list[tuple[Any, ...]]) -> tuple[list[Any], list[Any]]:
+def _split(jobs: list[tuple[Any, ...]], start: float) -> tuple[list[Any], list[Any]]:
     """The jobs for this process and those for a helper: the split that finishes first (a few jobs:
-    every split is tried), the helper paying its start-up."""
+    every split is tried), the helper paying its start-up ``start`` (CPU s)."""
     cost = [_COMPILE_COST[j[0]] for j in jobs]
     best: tuple[float, int] = (sum(cost), 0)
     for mask in range(1, 2 ** len(jobs)):
         there = sum(c for i, c in enumerate(cost) if mask >> i & 1)
-        best = min(best, (max(sum(cost) - there, _HELPER_START + there), mask))
+        best = min(best, (max(sum(cost) - there, start + there), mask))
     mask = best[1]
     return (
         [j for i, j in enumerate(jobs) if not mask >> i & 1],
@@ -1127,27 +1129,38 @@ def _split(jobs: list[tuple[Any, ...]]) -> tuple[list[Any], list[Any]]:
     )
 
 
-def _idle_cores(window: float = 0.1) -> float:
-    """How many cores were idle over the next ``window`` s (/proc/stat; the usable cores where unknown).
+def _cpu_sample() -> tuple[float, int, int] | None:
+    """(this process's CPU seconds, /proc/stat's all time without guest, its idle + iowait in ticks);
+    None where there is no /proc/stat."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
+        return None
+    t = os.times()
+    return t.user + t.system, sum(fields[:8]), fields[3] + fields[4]
+
+
+def _others_busy(sample0: tuple[float, int, int] | None, least: float = 0.1) -> float:
+    """How many cores other processes kept busy since ``sample0`` (:func:`_cpu_sample`), over at
+    least ``least`` s (it sleeps out the rest); the usable cores where unknown.
 
     Measured, not the load average: a 1-minute average lags a machine that just went quiet or busy,
     and the count of runnable tasks includes this process's own threads.
     """
     import time
 
-    def sample() -> tuple[int, int]:
-        with open("/proc/stat") as f:
-            fields = [int(v) for v in f.readline().split()[1:]]
-        return sum(fields[:8]), fields[3] + fields[4]  # all time (without guest), idle + iowait
-
-    try:
-        total0, idle0 = sample()
-        time.sleep(window)
-        total1, idle1 = sample()
-        cores = os.cpu_count() or 1
-    except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
+    sample1 = _cpu_sample()
+    cores = os.cpu_count() or 1
+    if sample0 is None or sample1 is None:  # pragma: no cover - not Linux
         return float(_usable_cores())
-    return cores * (idle1 - idle0) / max(1, total1 - total0)
+    ticks = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    if (sample1[1] - sample0[1]) / ticks / cores < least:
+        time.sleep(least - (sample1[1] - sample0[1]) / ticks / cores)
+        sample1 = _cpu_sample() or sample1
+    window = max(1, sample1[1] - sample0[1]) / ticks / cores  # s
+    busy = cores * (1.0 - (sample1[2] - sample0[2]) / max(1, sample1[1] - sample0[1]))
+    return max(0.0, busy - (sample1[0] - sample0[0]) / window)
 
 
 def _usable_cores() -> int:
@@ -1157,19 +1170,93 @@ def _usable_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _start_helper(jobs: Sequence[tuple[Any, ...]]) -> Any:
-    """A process compiling ``jobs`` into numba's cache, if a cold kernel should use one (else None)."""
-    import subprocess
-    import sys
-    from pathlib import Path
+def _can_fork() -> bool:
+    """Whether a compile helper would be forked (see :func:`_start_helper`)."""
+    return hasattr(os, "fork") and threading.active_count() == 1
 
+
+def _start_helper(jobs: Sequence[tuple[Any, ...]], fork: bool) -> Any:
+    """A process compiling ``jobs`` into numba's cache, if a cold kernel should use one (else None).
+
+    With ``fork`` (:func:`_can_fork`: this process has one thread) the helper is a fork, which
+    starts with stviz imported and numba's registries loaded (half a second and a third of one
+    that a new interpreter pays before its first job). A process with other threads (the
+    dashboard) starts a new interpreter instead: a fork copies only the calling thread, and a lock
+    another thread holds would stay held in the child. Either way the helper runs only when a
+    second core is idle, measured while numba loads its registries here (which this process's
+    first compile does anyway).
+    """
     from stviz._jit import kernel_cache_is_cold
 
     asked = os.environ.get(COMPILE_PROCESSES_ENV, "").strip()
     if asked == "1" or _usable_cores() < 2 or not kernel_cache_is_cold():
         return None
-    if asked != "2" and _idle_cores() < 1.5:
+    sample0 = _cpu_sample()
+    _load_numba_registries()
+    if asked != "2" and _others_busy(sample0) > 0.5:
         return None  # no second idle core: the helper would only share this process's and add its start-up
+    return _fork_helper(jobs) if fork else _spawn_helper(jobs)
+
+
+def _load_numba_registries() -> None:
+    """Load numba's typing and lowering registries, which its first compile in a process does."""
+    from numba.core.registry import cpu_target
+
+    cpu_target.typing_context.refresh()
+    cpu_target.target_context.refresh()
+
+
+class _ForkedHelper:
+    """The forked compile helper, with the ``wait``/``kill`` of a ``subprocess.Popen``."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def wait(self, timeout: float | None = None) -> int:
+        import time
+
+        deadline = None if timeout is None else time.monotonic() + timeout
+        delay = 0.001
+        while self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+                break
+            if deadline is not None and time.monotonic() > deadline:
+                raise TimeoutError(f"the compile helper {self.pid} is still running after {timeout} s")
+            time.sleep(delay)
+            delay = min(0.01, delay * 2)
+        return self.returncode
+
+    def kill(self) -> None:
+        if self.returncode is None:
+            try:
+                os.kill(self.pid, 9)
+            except ProcessLookupError:
+                pass
+
+
+def _fork_helper(jobs: Sequence[tuple[Any, ...]]) -> Any:
+    try:
+        pid = os.fork()
+    except OSError:
+        return _spawn_helper(jobs)
+    if pid:
+        return _ForkedHelper(pid)
+    code = 1  # the child: compile into the cache and leave without running this process's exit handlers
+    try:
+        _compile_jobs(jobs)
+        code = 0
+    finally:
+        os._exit(code)
+
+
+def _spawn_helper(jobs: Sequence[tuple[Any, ...]]) -> Any:
+    import subprocess
+    import sys
+    from pathlib import Path
+
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parent.parent)  # this stviz, whether installed or not
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")

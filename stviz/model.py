@@ -544,7 +544,11 @@ def initial_state(
     x = np.zeros(STATE_SIZE)
     x[IP] = position
     x[IV] = velocity
-    x[IQ] = quat_from_euler(float(euler[0]), float(euler[1]), float(euler[2]))
+    # a one-off call from Python: the Python body gives the same bits (libm's sin and cos, the
+    # same products) without compiling it and numpy's allocator for the first run
+    x[IQ] = getattr(quat_from_euler, "py_func", quat_from_euler)(
+        float(euler[0]), float(euler[1]), float(euler[2])
+    )
     x[IW] = rates
     x[IF] = rotor_thrust
     return x

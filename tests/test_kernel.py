@@ -347,7 +347,10 @@ from stviz import kernel as K
 from stviz.control import laws
 from stviz.presets import load_preset
 from stviz.sim import Simulation
-first = K._split([K._LOOP, K.PLANT, K.SUMS, ("lane", K.CTRL_ST, False)])
+if sys.argv[1] == "spawn":  # another thread: the helper is a new interpreter, not a fork
+    import threading
+    threading.Thread(target=threading.Event().wait, daemon=True).start()
+first = K._split([K._LOOP, K.PLANT, K.SUMS, ("lane", K.CTRL_ST, False)], K._HELPER_START[sys.argv[1]])
 p = load_preset("paper-sim", ["sim.duration=0.5"])
 sim = Simulation(p, "super-twisting")
 sim.run()
@@ -357,6 +360,7 @@ out["hits"] = {"loop": sum(K._fly.stats.cache_hits.values())}
 out["hits"].update({"/".join(map(str, k)): v.cache_hits for k, v in K._PIECES.items()})
 batch = K.batch_from_preset(p, "all", seeds=[1, 2]).run()
 out["loop_signatures"] = len(K._fly.signatures)
+out["compiles"] = [[list(map(list, part)) for part in c] for c in K.COMPILES]
 out["x"] = sim.x.tolist()
 out["metrics"] = batch.metrics.tolist()
 print(json.dumps(out))
@@ -364,11 +368,12 @@ print(json.dumps(out))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("processes", ["2", "1"])
-def test_a_cold_kernel_compiles_only_what_it_flies_in_two_processes(tmp_path, processes):
+@pytest.mark.parametrize(("processes", "helper"), [("2", "fork"), ("2", "spawn"), ("1", "fork")])
+def test_a_cold_kernel_compiles_only_what_it_flies_in_two_processes(tmp_path, processes, helper):
     """With an empty numba cache the first run compiles the loop, the plant, the metric sums and its
-    one controller (the other laws are pruned, not compiled); in two processes the helper's share comes from the
-    cache it filled, nothing else does; the flights equal this process's."""
+    one controller (the other laws are pruned, not compiled); in two processes (a fork, or a new
+    interpreter when the process has other threads) the helper's share comes from the cache it
+    filled, nothing else does; the flights equal this process's."""
     import json
     import os
     import subprocess
@@ -382,14 +387,18 @@ def test_a_cold_kernel_compiles_only_what_it_flies_in_two_processes(tmp_path, pr
     root = str(Path(K.__file__).resolve().parent.parent)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), PYTHONPATH=root)
     env[K.COMPILE_PROCESSES_ENV] = processes
-    proc = subprocess.run([sys.executable, "-c", _COLD_FIRST_CALLS], capture_output=True, text=True, env=env,
-                          cwd=root, timeout=600)  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", _COLD_FIRST_CALLS, helper], capture_output=True, text=True,
+                          env=env, cwd=root, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["pieces"] == [["lane", K.CTRL_ST, False], ["plant"], ["sums"]]
     assert out["other_laws"] == {"pd_axis": 0, "pid_axis": 0, "first_order_smc": 0}
     here, there = out["split"]
     assert here and there  # the first compile is shared between the processes
+    done_here, done_there = out["compiles"][0]
+    assert (sorted(done_here), done_there) == (
+        (sorted(here), there) if processes == "2" else (sorted(here + there), [])
+    )
     helped = {"/".join(map(str, job)) for job in there} if processes == "2" else set()
     assert out["hits"] == {job: int(job in helped) for job in out["hits"]}
     assert out["loop_signatures"] == 1
