@@ -97,12 +97,14 @@ from stviz.model import (
     P_ARM,
     P_FMAX,
     P_G,
+    P_TAUM,
     P_YAW,
     PARAM_SIZE,
     STATE_SIZE,
     euler_from_quat,
     euler_rates,
     integrate_block,
+    integrate_block_held,
     lane_state,
     mix_values,
 )
@@ -802,6 +804,11 @@ def _plant_piece(p: Any, m: int, substeps: int, dt: float) -> None:
     integrate_block(_view(p, _W_SIZE), m, substeps, dt)
 
 
+def _held_plant_piece(p: Any, m: int, substeps: int, dt: float) -> None:
+    """The plant of a block without motor lag: ``stviz.model.integrate_block_held`` (the same bits)."""
+    integrate_block_held(_view(p, _W_SIZE), m, substeps, dt)
+
+
 def _lane_piece(ctrl_id: int, sensed: bool) -> Any:
     """Controller ``ctrl_id`` at one instant of each flying lane of a block, seeing a measured state if ``sensed``.
 
@@ -984,13 +991,15 @@ def _fly(
 #: ``STVIZ_COMPILE_PROCESSES``: 1 compiles a cold kernel in this process alone, 2 with a helper
 #: process whatever the load; unset: with the helper when a second core is idle (measured over 0.1 s)
 COMPILE_PROCESSES_ENV = "STVIZ_COMPILE_PROCESSES"
-PLANT = ("plant",)  #: the key of the plant piece; a controller's is ("lane", ctrl_id, sensed)
+#: the keys of the plant pieces: with motor lag, and without (the rotors give the command all along);
+#: a controller's is ("lane", ctrl_id, sensed)
+PLANT, HELD_PLANT = ("plant", True), ("plant", False)
 SUMS = ("sums",)  #: the key of the metric sums' piece
 _PIECES: dict[tuple[Any, ...], Any] = {}  #: key -> compiled piece (numba cfunc)
 _PY_PIECES: dict[tuple[Any, ...], Any] = {}  #: key -> its Python function (the interpreted kernel)
 _PIECES_LOCK = threading.RLock()
-#: controller key -> the addresses of its pieces, as :func:`pieces` hands them out (the cfuncs in
-#: _PIECES keep the machine code alive)
+#: controller key + plant key -> the addresses of their pieces, as :func:`pieces` hands them out (the
+#: cfuncs in _PIECES keep the machine code alive)
 _ADDRESSES: dict[tuple[Any, ...], tuple[int, int, int]] = {}
 
 
@@ -998,8 +1007,10 @@ def _piece_function(key: tuple[Any, ...]) -> Any:
     """The Python function of piece ``key`` (its source is the compiled piece's)."""
     fn = _PY_PIECES.get(key)
     if fn is None:
-        if key == PLANT or key == SUMS:
-            fn = _PY_PIECES[key] = _plant_piece if key == PLANT else _sums_piece
+        if key[0] == "plant" or key == SUMS:
+            fn = _PY_PIECES[key] = {PLANT: _plant_piece, HELD_PLANT: _held_plant_piece, SUMS: _sums_piece}[
+                key
+            ]
         else:
             fn = _PY_PIECES[key] = _lane_piece(int(key[1]), bool(key[2]))
     return fn
@@ -1038,21 +1049,23 @@ def _fly_signature() -> tuple[Any, ...]:
     )  # fmt: skip
 
 
-def pieces(ctrl_id: int, sensed: bool) -> tuple[Any, Any, Any]:
+def pieces(ctrl_id: int, sensed: bool, lag: bool = True) -> tuple[Any, Any, Any]:
     """The plant, the controller and the metric sums' pieces :func:`_fly` flies controller ``ctrl_id`` with.
 
     ``sensed``: the controller sees the sensors' measured state (``stviz.sensors.SIDE_ON``).
-    Compiled on first use (the first run after install compiles only the controllers it flies),
+    ``lag``: some vehicle flown has motor lag (``P_TAUM`` > 0); without, the plant is the one
+    that holds the rotor thrusts (:data:`HELD_PLANT`: the same bits, about a tenth less work).
+    Compiled on first use (the first run after install compiles only the pieces it flies),
     the Python functions while ``stviz._jit.run_interpreted`` is in force. Compiled, what it hands
     out are the pieces' C addresses (:func:`_call` calls them).
     """
-    key = ("lane", int(ctrl_id), bool(sensed))
+    key, plant = ("lane", int(ctrl_id), bool(sensed)), PLANT if lag else HELD_PLANT
     if not JIT_ACTIVE or interpreted_active():
-        return _piece_function(PLANT), _piece_function(key), _piece_function(SUMS)
-    got = _ADDRESSES.get(key)
+        return _piece_function(plant), _piece_function(key), _piece_function(SUMS)
+    got = _ADDRESSES.get(key + plant)
     if got is None:
-        prepare([key])
-        got = _ADDRESSES[key] = (_PIECES[PLANT].address, _PIECES[key].address, _PIECES[SUMS].address)
+        prepare([plant, key])
+        got = _ADDRESSES[key + plant] = (_PIECES[plant].address, _PIECES[key].address, _PIECES[SUMS].address)
     return got
 
 
@@ -1062,7 +1075,8 @@ def built_pieces() -> list[tuple[Any, ...]]:
 
 
 def prepare(keys: Sequence[tuple[Any, ...]]) -> int:
-    """Compile (or load from numba's cache) the loop, the plant and the controller pieces ``keys``.
+    """Compile (or load from numba's cache) the loop, the metric sums and the pieces ``keys``
+    (plants, :data:`PLANT` or :data:`HELD_PLANT`, and controllers).
 
     With a cold cache and a second core idle the compile splits over two processes: a helper process
     compiles its share into numba's cache while this one compiles the rest, then loads the
@@ -1071,7 +1085,7 @@ def prepare(keys: Sequence[tuple[Any, ...]]) -> int:
     many compile jobs there were (0: all ready before).
     """
     with _PIECES_LOCK:
-        todo = [k for k in (PLANT, SUMS, *keys) if k not in _PIECES]
+        todo = [k for k in dict.fromkeys((SUMS, *keys)) if k not in _PIECES]
         if not todo:
             return 0
         jobs: list[Any] = ([] if _LOOP_OF["fly"].signatures else [_LOOP]) + todo
@@ -1102,7 +1116,7 @@ _LOOP_OF = {"fly": _fly}
 #: CPU seconds each job takes to compile cold (measured on the 2-core machine the bench runs on), and
 #: what a helper process costs before it compiles beyond what this process does (a fork: hardly
 #: anything; a new interpreter: its imports)
-_COMPILE_COST = {"loop": 1.8, "plant": 1.6, "lane": 2.4, "sums": 0.6}
+_COMPILE_COST = {"loop": 1.5, "plant": 1.6, "lane": 2.4, "sums": 0.8}
 _HELPER_START = {"fork": 0.05, "spawn": 0.5}
 
 
@@ -1356,7 +1370,7 @@ def _fly_one(
         _in_row(G), _in_row(P), _in_row(R), _in_shared(wind)[None], _ONE_INDEX, _in_shared(tau)[None],
         _ONE_INDEX, M2, SS2, noise3, _ONE_INDEX,
         int(k0), int(k0), rows.shape[1], float(period), int(substeps), float(dt), 0.0, _NO_BANDS,
-        rows, _NO_METRICS, steps, code, *pieces(ctrl_id, M2[0, SIDE_ON] != 0.0),
+        rows, _NO_METRICS, steps, code, *pieces(ctrl_id, M2[0, SIDE_ON] != 0.0, _in(P).reshape(-1)[P_TAUM] > 0.0),
     )  # fmt: skip
     return int(steps[0]), int(code[0])
 
@@ -1507,9 +1521,9 @@ def run_batch(
     if noise_idx.shape != (n,) or (n and (noise_idx.min() < 0 or noise_idx.max() >= noise.shape[0])):
         raise ValueError(f"noise_idx: {n} indices in 0..{noise.shape[0] - 1} expected")
     SS = sensor_state(M_arr)
-    # each _fly call flies one controller piece (controller, sensors on or off): the vehicles go in
-    # the order of their pieces, and back (a vehicle flies the same bits in any lane of any block)
-    key = 2 * ctrl_arr + (M_arr[:, SIDE_ON] != 0.0)
+    # each _fly call flies one controller piece (controller, sensors on or off) over one plant (motor
+    # lag or not): the vehicles go in the order of their pieces, and back (a vehicle flies the same bits in any lane of any block)
+    key = 4 * ctrl_arr + 2 * (M_arr[:, SIDE_ON] != 0.0) + (P_arr[:, P_TAUM] > 0.0)
     order = np.argsort(key, kind="stable")
     ordered = bool(np.all(order[1:] > order[:-1]))
     per = [x, np.zeros((n, CSTATE_SIZE)), per_vehicle(G, GAINS_SIZE), P_arr, per_vehicle(R, REF_SIZE),
@@ -1531,7 +1545,7 @@ def run_batch(
     sorted_key = key[order]
     bounds = [0, *(np.flatnonzero(np.diff(sorted_key)) + 1).tolist(), n]
     groups = [
-        (g0, g1, pieces(int(sorted_key[g0]) // 2, bool(sorted_key[g0] % 2)))
+        (g0, g1, pieces(int(sorted_key[g0]) // 4, bool(sorted_key[g0] // 2 % 2), bool(sorted_key[g0] % 2)))
         for g0, g1 in itertools.pairwise(bounds)
         if g1 > g0
     ]

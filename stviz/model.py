@@ -267,15 +267,15 @@ BLOCK_ROWS = B_P + PARAM_SIZE
 
 
 @partial(_njit_numpy_div, inline="llvm", python=False)
-def _rhs(
+def _rhs_body(
     s: tuple[float, ...],
-    fc: tuple[float, float, float, float],
     w: tuple[float, float, float],
     td: tuple[float, float, float],
     pp: tuple[float, ...],
 ) -> tuple[float, ...]:
-    """State derivative (17-tuple) of state ``s`` (17-tuple) under rotor command ``fc`` (N),
-    world wind ``w`` (m/s), body torque disturbance ``td`` (N m), parameters ``pp`` (``P_*``)."""
+    """The rigid body's derivative (13-tuple: position, velocity, quaternion, rates) of state ``s``
+    (17-tuple; its rotors give thrusts s[13:17] N), world wind ``w`` (m/s), body torque
+    disturbance ``td`` (N m), parameters ``pp`` (``P_*``)."""
     qw, qx, qy, qz = s[6], s[7], s[8], s[9]
     p, q, r = s[10], s[11], s[12]
     f1, f2, f3, f4 = s[13], s[14], s[15], s[16]
@@ -300,8 +300,6 @@ def _rhs(
     rvx, rvy, rvz = w[0] - s[3], w[1] - s[4], w[2] - s[5]
     c = pp[P_CLIN] + pp[P_CQUAD] * math.sqrt(rvx * rvx + rvy * rvy + rvz * rvz)
 
-    taum = pp[P_TAUM]
-    lag = taum > 0.0
     return (
         s[3],
         s[4],
@@ -317,21 +315,48 @@ def _rhs(
         (tx + td[0] - (q * izz * r - r * iyy * q)) * pp[P_INV_IXX],
         (ty + td[1] - (r * ixx * p - p * izz * r)) * pp[P_INV_IYY],
         (tz + td[2] - (p * iyy * q - q * ixx * p)) * pp[P_INV_IZZ],
-        (fc[0] - f1) / taum if lag else 0.0,
-        (fc[1] - f2) / taum if lag else 0.0,
-        (fc[2] - f3) / taum if lag else 0.0,
-        (fc[3] - f4) / taum if lag else 0.0,
     )
+
+
+@partial(_njit_numpy_div, inline="llvm", python=False)
+def _rhs(
+    s: tuple[float, ...],
+    fc: tuple[float, float, float, float],
+    w: tuple[float, float, float],
+    td: tuple[float, float, float],
+    pp: tuple[float, ...],
+) -> tuple[float, ...]:
+    """State derivative (17-tuple) of state ``s`` (17-tuple) under rotor command ``fc`` (N),
+    world wind ``w`` (m/s), body torque disturbance ``td`` (N m), parameters ``pp`` (``P_*``)."""
+    d = _rhs_body(s, w, td, pp)
+    taum = pp[P_TAUM]
+    lag = taum > 0.0
+    return (
+        d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11], d[12],
+        (fc[0] - s[13]) / taum if lag else 0.0,
+        (fc[1] - s[14]) / taum if lag else 0.0,
+        (fc[2] - s[15]) / taum if lag else 0.0,
+        (fc[3] - s[16]) / taum if lag else 0.0,
+    )  # fmt: skip
 
 
 @partial(_njit_numpy_div, inline="llvm", python=False)
 def _axpy(s: tuple[float, ...], h: float, k: tuple[float, ...]) -> tuple[float, ...]:
     """s + h k for 17-tuples."""
+    x = _axpy_held(s, h, k)
+    return (
+        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
+        s[13] + h * k[13], s[14] + h * k[14], s[15] + h * k[15], s[16] + h * k[16],
+    )  # fmt: skip
+
+
+@partial(_njit_numpy_div, inline="llvm", python=False)
+def _axpy_held(s: tuple[float, ...], h: float, k: tuple[float, ...]) -> tuple[float, ...]:
+    """s + h k for the rigid body (k a 13-tuple), the rotor thrusts s[13:17] held: a 17-tuple."""
     return (
         s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4],
         s[5] + h * k[5], s[6] + h * k[6], s[7] + h * k[7], s[8] + h * k[8], s[9] + h * k[9],
-        s[10] + h * k[10], s[11] + h * k[11], s[12] + h * k[12], s[13] + h * k[13],
-        s[14] + h * k[14], s[15] + h * k[15], s[16] + h * k[16],
+        s[10] + h * k[10], s[11] + h * k[11], s[12] + h * k[12], s[13], s[14], s[15], s[16],
     )  # fmt: skip
 
 
@@ -345,6 +370,26 @@ def _rk4_combine(
     d: tuple[float, ...],
 ) -> tuple[float, ...]:
     """s + h6 (a + 2 b + 2 c + d) for 17-tuples, then the quaternion renormalised."""
+    x = _rk4_combine_held(s, h6, a, b, c, d)
+    return (
+        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
+        s[13] + h6 * (a[13] + 2.0 * b[13] + 2.0 * c[13] + d[13]),
+        s[14] + h6 * (a[14] + 2.0 * b[14] + 2.0 * c[14] + d[14]),
+        s[15] + h6 * (a[15] + 2.0 * b[15] + 2.0 * c[15] + d[15]),
+        s[16] + h6 * (a[16] + 2.0 * b[16] + 2.0 * c[16] + d[16]),
+    )  # fmt: skip
+
+
+@partial(_njit_numpy_div, inline="llvm", python=False)
+def _rk4_combine_held(
+    s: tuple[float, ...],
+    h6: float,
+    a: tuple[float, ...],
+    b: tuple[float, ...],
+    c: tuple[float, ...],
+    d: tuple[float, ...],
+) -> tuple[float, ...]:
+    """:func:`_rk4_combine` for the rigid body (a..d at least 13-tuples), the rotor thrusts s[13:17] held."""
     x0 = s[0] + h6 * (a[0] + 2.0 * b[0] + 2.0 * c[0] + d[0])
     x1 = s[1] + h6 * (a[1] + 2.0 * b[1] + 2.0 * c[1] + d[1])
     x2 = s[2] + h6 * (a[2] + 2.0 * b[2] + 2.0 * c[2] + d[2])
@@ -358,12 +403,8 @@ def _rk4_combine(
     x10 = s[10] + h6 * (a[10] + 2.0 * b[10] + 2.0 * c[10] + d[10])
     x11 = s[11] + h6 * (a[11] + 2.0 * b[11] + 2.0 * c[11] + d[11])
     x12 = s[12] + h6 * (a[12] + 2.0 * b[12] + 2.0 * c[12] + d[12])
-    x13 = s[13] + h6 * (a[13] + 2.0 * b[13] + 2.0 * c[13] + d[13])
-    x14 = s[14] + h6 * (a[14] + 2.0 * b[14] + 2.0 * c[14] + d[14])
-    x15 = s[15] + h6 * (a[15] + 2.0 * b[15] + 2.0 * c[15] + d[15])
-    x16 = s[16] + h6 * (a[16] + 2.0 * b[16] + 2.0 * c[16] + d[16])
     n = math.sqrt(x6 * x6 + x7 * x7 + x8 * x8 + x9 * x9)
-    return (x0, x1, x2, x3, x4, x5, x6 / n, x7 / n, x8 / n, x9 / n, x10, x11, x12, x13, x14, x15, x16)
+    return (x0, x1, x2, x3, x4, x5, x6 / n, x7 / n, x8 / n, x9 / n, x10, x11, x12, s[13], s[14], s[15], s[16])
 
 
 @partial(_njit_numpy_div, inline="always")
@@ -423,9 +464,51 @@ def _lane3(B: NDArray[np.float64], row: int, lane: int, frac: float) -> tuple[fl
     )
 
 
-@_njit_numpy_div
-def integrate_block(B: NDArray[np.float64], n: int, n_steps: int, dt: float) -> None:
-    """Advance lanes ``0..n-1`` of block ``B`` (n <= LANES) by ``n_steps`` RK4 steps of ``dt`` s.
+def _integrator(held: bool) -> Any:
+    """:func:`integrate_block`, or with ``held`` :func:`integrate_block_held`: ``held`` is a constant
+    of the compiled function, so numba prunes the other branch before typing."""
+
+    def integrate_block(B: NDArray[np.float64], n: int, n_steps: int, dt: float) -> None:
+        L = LANES
+        for lane in range(n):
+            if held or B[(B_P + P_TAUM) * L + lane] <= 0.0:
+                for i in range(4):
+                    B[(B_X + 13 + i) * L + lane] = B[(B_F + i) * L + lane]
+        span = n_steps * dt
+        h, hh, h6 = dt, 0.5 * dt, dt / 6.0
+        for step in range(n_steps):
+            fa = step * dt / span
+            fm = (step + 0.5) * dt / span
+            fb = (step + 1) * dt / span
+            for lane in range(n):  # the loop the compiler runs across SIMD lanes
+                s = lane_state(B, lane)
+                pp = lane_params(B, lane)
+                wa, ta = _lane3(B, B_W0, lane, fa), _lane3(B, B_T0, lane, fa)
+                wm, tm = _lane3(B, B_W0, lane, fm), _lane3(B, B_T0, lane, fm)
+                wb, tb = _lane3(B, B_W0, lane, fb), _lane3(B, B_T0, lane, fb)
+                if held:  # the rotors give the command all along: only the rigid body moves
+                    k1 = _rhs_body(s, wa, ta, pp)
+                    k2 = _rhs_body(_axpy_held(s, hh, k1), wm, tm, pp)
+                    k3 = _rhs_body(_axpy_held(s, hh, k2), wm, tm, pp)
+                    k4 = _rhs_body(_axpy_held(s, h, k3), wb, tb, pp)
+                    _store_state(B, lane, _rk4_combine_held(s, h6, k1, k2, k3, k4))
+                else:
+                    o = B_F * L + lane
+                    fc = (B[o], B[o + L], B[o + 2 * L], B[o + 3 * L])
+                    k1 = _rhs(s, fc, wa, ta, pp)
+                    k2 = _rhs(_axpy(s, hh, k1), fc, wm, tm, pp)
+                    k3 = _rhs(_axpy(s, hh, k2), fc, wm, tm, pp)
+                    k4 = _rhs(_axpy(s, h, k3), fc, wb, tb, pp)
+                    _store_state(B, lane, _rk4_combine(s, h6, k1, k2, k3, k4))
+
+    integrate_block.__doc__ = _INTEGRATE_DOC + (_HELD_DOC if held else "")
+    integrate_block.__name__ = integrate_block.__qualname__ = (
+        "integrate_block_held" if held else "integrate_block"
+    )
+    return _njit_numpy_div(integrate_block)
+
+
+_INTEGRATE_DOC = """Advance lanes ``0..n-1`` of block ``B`` (n <= LANES) by ``n_steps`` RK4 steps of ``dt`` s.
 
     Each lane holds the command (rows B_F) for the whole interval (the
     zero-order hold of the control period); its wind and torque disturbance go
@@ -434,28 +517,15 @@ def integrate_block(B: NDArray[np.float64], n: int, n_steps: int, dt: float) -> 
     rotor thrusts are set to the command at once. Lanes are independent: a lane
     gives the same bits whichever other lanes fly beside it.
     """
-    L = LANES
-    for lane in range(n):
-        if B[(B_P + P_TAUM) * L + lane] <= 0.0:
-            for i in range(4):
-                B[(B_X + 13 + i) * L + lane] = B[(B_F + i) * L + lane]
-    span = n_steps * dt
-    h, hh, h6 = dt, 0.5 * dt, dt / 6.0
-    for step in range(n_steps):
-        fa = step * dt / span
-        fm = (step + 0.5) * dt / span
-        fb = (step + 1) * dt / span
-        for lane in range(n):  # the loop the compiler runs across SIMD lanes
-            s = lane_state(B, lane)
-            pp = lane_params(B, lane)
-            o = B_F * L + lane
-            fc = (B[o], B[o + L], B[o + 2 * L], B[o + 3 * L])
-            wm, tm = _lane3(B, B_W0, lane, fm), _lane3(B, B_T0, lane, fm)
-            k1 = _rhs(s, fc, _lane3(B, B_W0, lane, fa), _lane3(B, B_T0, lane, fa), pp)
-            k2 = _rhs(_axpy(s, hh, k1), fc, wm, tm, pp)
-            k3 = _rhs(_axpy(s, hh, k2), fc, wm, tm, pp)
-            k4 = _rhs(_axpy(s, h, k3), fc, _lane3(B, B_W0, lane, fb), _lane3(B, B_T0, lane, fb), pp)
-            _store_state(B, lane, _rk4_combine(s, h6, k1, k2, k3, k4))
+_HELD_DOC = """
+    For blocks whose lanes have no motor lag (``P_TAUM`` <= 0; the lag is not read): the rotor
+    thrusts are set to the command and only the rigid body is stepped. The bits are
+    :func:`integrate_block`'s: with no lag it steps each thrust by h * 0.0, which leaves a
+    thrust as it is (a command is never -0.0 or NaN: ``mix_values`` clips it into [+0, fmax]).
+    The lag's arithmetic is about a tenth of the RK4's.
+    """
+integrate_block = _integrator(False)
+integrate_block_held = _integrator(True)
 
 
 @partial(_njit_numpy_div, inline="always")

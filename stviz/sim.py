@@ -27,7 +27,7 @@ from stviz import kernel, sensors
 from stviz.control import REGISTRY, Controller, Gains, is_plugin, make_controller
 from stviz.control.base import Command
 from stviz.disturbance import DisturbanceSeries
-from stviz.model import IP, STATE_SIZE, VehicleParams, euler_from_quat, integrate, mix
+from stviz.model import IP, P_TAUM, STATE_SIZE, VehicleParams, euler_from_quat, integrate, mix
 from stviz.presets import Event, Preset, PresetError, live_key, with_fields
 from stviz.reference import CubicReference, RefSample
 
@@ -288,7 +288,8 @@ class Simulation:
             self._wind3, _ZERO_INDEX, self._tau3, _ZERO_INDEX, self._M2, self._SS2, self._noise3, _ZERO_INDEX,
             0, self.k, 1,
             self.period, self.substeps, self.dt, 0.0, _NO_BANDS, self._row3, _NO_METRICS,
-            self._steps1, self._code1, *kernel.pieces(self._cid, self._M2[0, sensors.SIDE_ON] != 0.0),
+            self._steps1, self._code1,
+            *kernel.pieces(self._cid, self._M2[0, sensors.SIDE_ON] != 0.0, self._P2[0, P_TAUM] > 0.0),
         )  # fmt: skip
         return int(self._code1[0])
 

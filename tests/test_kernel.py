@@ -350,11 +350,10 @@ from stviz.sim import Simulation
 if sys.argv[1] == "spawn":  # another thread: the helper is a new interpreter, not a fork
     import threading
     threading.Thread(target=threading.Event().wait, daemon=True).start()
-first = K._split([K._LOOP, K.PLANT, K.SUMS, ("lane", K.CTRL_ST, False)], K._HELPER_START[sys.argv[1]])
 p = load_preset("paper-sim", ["sim.duration=0.5"])
 sim = Simulation(p, "super-twisting")
 sim.run()
-out = {"split": [list(map(list, part)) for part in first], "pieces": sorted(map(list, K._PIECES))}
+out = {"pieces": sorted(map(list, K._PIECES))}
 out["other_laws"] = {n: len(getattr(laws, n).signatures) for n in ("pd_axis", "pid_axis", "first_order_smc")}
 out["hits"] = {"loop": sum(K._fly.stats.cache_hits.values())}
 out["hits"].update({"/".join(map(str, k)): v.cache_hits for k, v in K._PIECES.items()})
@@ -391,14 +390,23 @@ def test_a_cold_kernel_compiles_only_what_it_flies_in_two_processes(tmp_path, pr
                           env=env, cwd=root, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert out["pieces"] == [["lane", K.CTRL_ST, False], ["plant"], ["sums"]]
+    assert out["pieces"] == [
+        ["lane", K.CTRL_ST, False],
+        list(K.HELD_PLANT),
+        ["sums"],
+    ]  # paper-sim: no motor lag
     assert out["other_laws"] == {"pd_axis": 0, "pid_axis": 0, "first_order_smc": 0}
-    here, there = out["split"]
-    assert here and there  # the first compile is shared between the processes
-    done_here, done_there = out["compiles"][0]
-    assert (sorted(done_here), done_there) == (
-        (sorted(here), there) if processes == "2" else (sorted(here + there), [])
-    )
+    (here, there), *later = out["compiles"]
+    # the batch of every controller then compiles the other four laws, each alone, in this process
+    assert sorted(c for c, _ in later) == [[["lane", i, False]] for i in range(5) if i != K.CTRL_ST]
+    assert all(not helped for _, helped in later)
+    jobs = [K._LOOP, K.SUMS, K.HELD_PLANT, ("lane", K.CTRL_ST, False)]
+    assert sorted(map(tuple, here + there)) == sorted(jobs)
+    if processes == "2":  # shared as _split shares it, the helper paying its start
+        assert [here, there] == [list(map(list, part)) for part in K._split(jobs, K._HELPER_START[helper])]
+        assert here and there
+    else:
+        assert not there
     helped = {"/".join(map(str, job)) for job in there} if processes == "2" else set()
     assert out["hits"] == {job: int(job in helped) for job in out["hits"]}
     assert out["loop_signatures"] == 1

@@ -10,6 +10,7 @@ to the code under test.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -39,6 +40,7 @@ from stviz.model import (
     initial_state,
     integrate,
     integrate_block,
+    integrate_block_held,
     lane_state,
     mix,
     mix_into,
@@ -414,13 +416,9 @@ def test_motor_lag_approaches_the_command_exponentially():
     assert x[13:17] == pytest.approx(fc + (f0 - fc) * math.exp(-2.0), rel=1e-9)
 
 
-def test_block_lanes_fly_independently():
-    """Two vehicles that differ in every state, command, disturbance and parameter row share a
-    block; each lane ends where the same vehicle flown alone ends, bit for bit (the promise of
-    ``integrate_block``), over two calls that hold the same command. Lane 1 (not lane 0, so that
-    a lane offset dropped or negated shows) also against its hand solution: rotor lag 0.05 s to
-    (2, 3, 4, 5) from (0, 1, 0, 1), f = fc + (f0 - fc) e^(-t/0.05)."""
-    pa = params(motor_time_constant=0.05)
+def _two_vehicles() -> tuple[Any, ...]:
+    """Vehicle b's parameters, states a and b, commands a and b, b's wind and torque (start, end):
+    b differs from a (the default vehicle) in every state, command, disturbance and parameter row."""
     pb = VehicleParams(
         mass=0.9,
         gravity=9.7,
@@ -435,8 +433,19 @@ def test_block_lanes_fly_independently():
     xa = state(rotors=(0.0, 1.0, 0.0, 1.0))
     xb = np.array([-4.0, 5.0, 7.0, 0.5, -0.25, 0.75, *Q, 0.2, 0.3, 0.6, 1.5, 2.5, 3.5, 0.5])
     fa, fb = np.array([2.0, 3.0, 4.0, 5.0]), np.array([3.0, 2.0, 1.0, 4.0])
-    wb0, wb1 = np.array([1.0, 2.0, 3.0]), np.array([2.0, -1.0, 0.5])
-    tb0, tb1 = np.array([0.001, 0.002, -0.001]), np.array([-0.002, 0.001, 0.003])
+    wb = (np.array([1.0, 2.0, 3.0]), np.array([2.0, -1.0, 0.5]))
+    tb = (np.array([0.001, 0.002, -0.001]), np.array([-0.002, 0.001, 0.003]))
+    return pb, xa, xb, fa, fb, wb, tb
+
+
+def test_block_lanes_fly_independently():
+    """Two vehicles that differ in every state, command, disturbance and parameter row share a
+    block; each lane ends where the same vehicle flown alone ends, bit for bit (the promise of
+    ``integrate_block``), over two calls that hold the same command. Lane 1 (not lane 0, so that
+    a lane offset dropped or negated shows) also against its hand solution: rotor lag 0.05 s to
+    (2, 3, 4, 5) from (0, 1, 0, 1), f = fc + (f0 - fc) e^(-t/0.05)."""
+    pa = params(motor_time_constant=0.05)
+    pb, xa, xb, fa, fb, (wb0, wb1), (tb0, tb1) = _two_vehicles()
     B = np.zeros(BLOCK_ROWS * LANES)
     pack_lane(B, 1, xa, fa, ZERO3, ZERO3, ZERO3, ZERO3, pa.as_array())
     pack_lane(B, 0, xb, fb, wb0, wb1, tb0, tb1, pb.as_array())
@@ -451,6 +460,28 @@ def test_block_lanes_fly_independently():
     f0 = np.array([0.0, 1.0, 0.0, 1.0])
     assert alone_a[13:17] == pytest.approx(fa + (f0 - fa) * math.exp(-2.0), rel=1e-9)
     assert np.all(alone_b[13:17] == fb)  # no lag: the rotors are the command
+
+
+def test_the_held_plant_steps_lag_free_lanes_to_the_same_bits():
+    """``integrate_block_held`` (the kernel's plant for blocks without motor lag) leaves each lane
+    where ``integrate_block`` does, bit for bit: lanes that differ in state, command, wind, torque
+    disturbance and parameters (quadratic drag too), over two calls, one of them still tumbling; and
+    its rotors are the command."""
+    pb, xa, xb, fa, fb, (wb0, wb1), (tb0, tb1) = _two_vehicles()
+    blocks = []
+    for _ in range(2):
+        B = np.zeros(BLOCK_ROWS * LANES)
+        pack_lane(B, 0, xa, fa, ZERO3, ZERO3, ZERO3, ZERO3, params().as_array())
+        pack_lane(B, 1, xb, fb, wb0, wb1, tb0, tb1, pb.as_array())
+        blocks.append(B)
+    for _ in range(2):
+        integrate_block(blocks[0], 2, 50, 0.001)
+        integrate_block_held(blocks[1], 2, 50, 0.001)
+    for lane, f in ((0, fa), (1, fb)):
+        held, full = np.array(lane_state(blocks[1], lane)), np.array(lane_state(blocks[0], lane))
+        assert held.tobytes() == full.tobytes()
+        assert np.all(held[13:17] == f)
+    assert not np.allclose(np.array(lane_state(blocks[1], 1))[:13], xb[:13])  # it did fly
 
 
 def test_initial_state_defaults_to_rest_level_and_rotors_off():
