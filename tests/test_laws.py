@@ -191,6 +191,20 @@ def test_wrap_angle_takes_the_short_way_round():
     assert abs(wrap_angle(-math.pi)) == pytest.approx(math.pi)
 
 
+def test_wrap_angle_is_exact_inside_and_whole_turns_off_outside():
+    """Inside (-pi, pi] the angle itself, to the bit; outside, the same angle less whole turns
+    (to rounding of the turns taken off), never outside (-pi, pi]: both ends and odd multiples of pi."""
+    rng = np.random.default_rng(7)
+    for a in rng.uniform(-math.pi, math.pi, 1000):
+        assert wrap_angle(float(a)) == a
+    for a in [*rng.uniform(-60.0, 60.0, 5000), 3 * math.pi, -3 * math.pi, 5 * math.pi, -math.pi, 1e5]:
+        w = wrap_angle(float(a))
+        assert -math.pi < w <= math.pi, a
+        turns = (a - w) / (2 * math.pi)
+        assert abs(turns - round(turns)) < 1e-9, a
+    assert wrap_angle(-math.pi) == wrap_angle(3 * math.pi) == wrap_angle(-3 * math.pi) == math.pi
+
+
 def test_yaw_torque_is_minus_a1_rate_minus_a2_error():
     # a1 = 0.5, a2 = 2, psi = 0.3, psi' = 0.4, psi_d = 0.1: -0.5 * 0.4 - 2 * 0.2 = -0.2 - 0.4
     assert yaw_torque(0.5, 2.0, 0.3, 0.4, 0.1) == pytest.approx(-0.6)

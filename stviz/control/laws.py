@@ -197,8 +197,15 @@ def altitude_thrust(
 
 @njit
 def wrap_angle(a: float) -> float:
-    """Angle wrapped to (-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))
+    """Angle wrapped to (-pi, pi]: ``a`` itself inside, else ``a`` less whole turns.
+
+    Arithmetic, not atan2(sin a, cos a): an angle inside is returned as it is (no rounding), and
+    the compiled controllers spent a tenth of their time in that atan2 and its sine and cosine.
+    """
+    if -math.pi < a <= math.pi:
+        return a
+    r = a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))  # in [-pi, pi) up to rounding
+    return r + 2.0 * math.pi if r <= -math.pi else (r - 2.0 * math.pi if r > math.pi else r)
 
 
 @njit
