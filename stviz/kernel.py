@@ -50,6 +50,7 @@ calls; :func:`_drop_stale_cache` clears it when the digest of
 
 from __future__ import annotations
 
+import gc
 import itertools
 import math
 import os
@@ -1105,6 +1106,11 @@ def prepare(keys: Sequence[tuple[Any, ...]]) -> int:
                 helper.wait()
             raise
         _compile_jobs(there)  # from the cache the helper filled (or compiled here if it failed)
+        # numba leaves some 150,000 objects alive for the process's lifetime (types, templates,
+        # libraries), and every full collection of the garbage collector walked them all: 55-80 ms,
+        # landing in whatever allocated next (a batch's set-up). Frozen, collections skip them;
+        # what is alive now and later becomes cyclic garbage stays (a collection now frees a few dozen).
+        gc.freeze()
         return len(jobs)
 
 
