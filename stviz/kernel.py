@@ -1060,7 +1060,7 @@ def pieces(ctrl_id: int, sensed: bool, lag: bool = True) -> tuple[Any, Any, Any]
     the Python functions while ``stviz._jit.run_interpreted`` is in force. Compiled, what it hands
     out are the pieces' C addresses (:func:`_call` calls them).
     """
-    key, plant = ("lane", int(ctrl_id), bool(sensed)), PLANT if lag else HELD_PLANT
+    plant, key = piece_keys(ctrl_id, sensed, lag)
     if not JIT_ACTIVE or interpreted_active():
         return _piece_function(plant), _piece_function(key), _piece_function(SUMS)
     got = _ADDRESSES.get(key + plant)
@@ -1068,6 +1068,23 @@ def pieces(ctrl_id: int, sensed: bool, lag: bool = True) -> tuple[Any, Any, Any]
         prepare([plant, key])
         got = _ADDRESSES[key + plant] = (_PIECES[plant].address, _PIECES[key].address, _PIECES[SUMS].address)
     return got
+
+
+def piece_keys(ctrl_id: int, sensed: bool, lag: bool = True) -> list[tuple[Any, ...]]:
+    """The keys of the plant and controller pieces :func:`pieces` hands out for these arguments."""
+    return [PLANT if lag else HELD_PLANT, ("lane", int(ctrl_id), bool(sensed))]
+
+
+def prepare_ahead(keys: Sequence[tuple[Any, ...]]) -> int:
+    """:func:`prepare` the pieces ``keys`` now, together, if the kernel is compiled (0 otherwise).
+
+    For callers about to fly several pieces one after the other (every controller of a run or
+    a batch): cold, the compile of all of them splits between two processes at once, where
+    each would otherwise compile alone when first flown.
+    """
+    if not JIT_ACTIVE or interpreted_active():
+        return 0
+    return prepare(keys)
 
 
 def built_pieces() -> list[tuple[Any, ...]]:
@@ -1550,11 +1567,10 @@ def run_batch(
 
     sorted_key = key[order]
     bounds = [0, *(np.flatnonzero(np.diff(sorted_key)) + 1).tolist(), n]
-    groups = [
-        (g0, g1, pieces(int(sorted_key[g0]) // 4, bool(sorted_key[g0] // 2 % 2), bool(sorted_key[g0] % 2)))
-        for g0, g1 in itertools.pairwise(bounds)
-        if g1 > g0
-    ]
+    spans = [(g0, g1, (int(sorted_key[g0]) // 4, bool(sorted_key[g0] // 2 % 2), bool(sorted_key[g0] % 2)))
+             for g0, g1 in itertools.pairwise(bounds) if g1 > g0]  # fmt: skip
+    prepare_ahead([k for _, _, which in spans for k in piece_keys(*which)])
+    groups = [(g0, g1, pieces(*which)) for g0, g1, which in spans]
     # threads, not processes: _fly releases the GIL; a chunk is whole blocks of LANES vehicles
     workers = min(batch_threads(), max(1, -(-n // LANES)))
     if workers <= 1:

@@ -121,11 +121,13 @@ def run_many(
     With ``analysis`` each result carries the preset's gain conditions, l2 estimated from
     the super-twisting flight (flown here if it is not among ``controllers``) from ``metrics_from`` on.
     """
+    from stviz import kernel
+
     series = preset.build_disturbances()
-    results = []
-    for name in controllers:
-        sim = Simulation(preset, name, series=series)
-        results.append(run_one(preset, name, metrics_from, sim))
+    names = list(controllers)
+    sims = [Simulation(preset, name, series=series) for name in names]
+    kernel.prepare_ahead([k for sim in sims for k in sim.kernel_piece_keys()])  # a cold compile at once
+    results = [run_one(preset, name, metrics_from, sim) for name, sim in zip(names, sims, strict=True)]
     if analysis and results:
         report = as_json(preset_report(preset, _st_flight(results), metrics_from))
         for r in results:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -274,6 +275,12 @@ class Simulation:
             _, index, event = self._timeline[self._next_event]
             self._next_event += 1
             change_field([self], self.preset, event.key, event.value, f"{self.start.name}: events[{index}]")
+
+    def kernel_piece_keys(self) -> list[tuple[Any, ...]]:
+        """The kernel pieces this simulation flies now (``stviz.kernel.piece_keys``; none on the reference engine)."""
+        if self.engine != "kernel" or self._plugin:
+            return []
+        return kernel.piece_keys(self._cid, self._M2[0, sensors.SIDE_ON] != 0.0, self._P2[0, P_TAUM] > 0.0)
 
     def _kernel_step(self) -> int:
         """One period through the compiled loop (what ``kernel.control_step`` does, without rebuilding arrays)."""

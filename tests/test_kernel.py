@@ -397,9 +397,11 @@ def test_a_cold_kernel_compiles_only_what_it_flies_in_two_processes(tmp_path, pr
     ]  # paper-sim: no motor lag
     assert out["other_laws"] == {"pd_axis": 0, "pid_axis": 0, "first_order_smc": 0}
     (here, there), *later = out["compiles"]
-    # the batch of every controller then compiles the other four laws, each alone, in this process
-    assert sorted(c for c, _ in later) == [[["lane", i, False]] for i in range(5) if i != K.CTRL_ST]
-    assert all(not helped for _, helped in later)
+    # the batch of every controller then compiles the other four laws in one go (kernel.prepare_ahead)
+    assert len(later) == 1
+    assert sorted(map(tuple, later[0][0] + later[0][1])) == [
+        ("lane", i, False) for i in range(5) if i != K.CTRL_ST
+    ]
     jobs = [K._LOOP, K.SUMS, K.HELD_PLANT, ("lane", K.CTRL_ST, False)]
     assert sorted(map(tuple, here + there)) == sorted(jobs)
     if processes == "2":  # shared as _split shares it, the helper paying its start
