@@ -990,7 +990,8 @@ def _fly(
 
 # --- the pieces, compiled on first use; the first compile in two processes ---------------
 #: ``STVIZ_COMPILE_PROCESSES``: 1 compiles a cold kernel in this process alone, 2 with a helper
-#: process whatever the load; unset: with the helper when a second core is idle (measured over 0.1 s)
+#: process whatever the load; unset: with the helper when a second core is idle (measured while numba
+#: loads its registries, see :func:`_start_helper`)
 COMPILE_PROCESSES_ENV = "STVIZ_COMPILE_PROCESSES"
 #: the keys of the plant pieces: with motor lag, and without (the rotors give the command all along);
 #: a controller's is ("lane", ctrl_id, sensed)
