@@ -1009,12 +1009,12 @@ def _piece_function(key: tuple[Any, ...]) -> Any:
     """The Python function of piece ``key`` (its source is the compiled piece's)."""
     fn = _PY_PIECES.get(key)
     if fn is None:
-        if key[0] == "plant" or key == SUMS:
+        if key[0] == "lane":
+            fn = _PY_PIECES[key] = _lane_piece(int(key[1]), bool(key[2]))
+        else:
             fn = _PY_PIECES[key] = {PLANT: _plant_piece, HELD_PLANT: _held_plant_piece, SUMS: _sums_piece}[
                 key
             ]
-        else:
-            fn = _PY_PIECES[key] = _lane_piece(int(key[1]), bool(key[2]))
     return fn
 
 

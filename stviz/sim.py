@@ -280,7 +280,11 @@ class Simulation:
         """The kernel pieces this simulation flies now (``stviz.kernel.piece_keys``; none on the reference engine)."""
         if self.engine != "kernel" or self._plugin:
             return []
-        return kernel.piece_keys(self._cid, self._M2[0, sensors.SIDE_ON] != 0.0, self._P2[0, P_TAUM] > 0.0)
+        return kernel.piece_keys(*self._piece_args())
+
+    def _piece_args(self) -> tuple[int, bool, bool]:
+        """(controller id, sensors on, motor lag): what picks this simulation's kernel pieces."""
+        return self._cid, bool(self._M2[0, sensors.SIDE_ON] != 0.0), bool(self._P2[0, P_TAUM] > 0.0)
 
     def _kernel_step(self) -> int:
         """One period through the compiled loop (what ``kernel.control_step`` does, without rebuilding arrays)."""
@@ -295,8 +299,7 @@ class Simulation:
             self._wind3, _ZERO_INDEX, self._tau3, _ZERO_INDEX, self._M2, self._SS2, self._noise3, _ZERO_INDEX,
             0, self.k, 1,
             self.period, self.substeps, self.dt, 0.0, _NO_BANDS, self._row3, _NO_METRICS,
-            self._steps1, self._code1,
-            *kernel.pieces(self._cid, self._M2[0, sensors.SIDE_ON] != 0.0, self._P2[0, P_TAUM] > 0.0),
+            self._steps1, self._code1, *kernel.pieces(*self._piece_args()),
         )  # fmt: skip
         return int(self._code1[0])
 

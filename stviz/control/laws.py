@@ -200,7 +200,7 @@ def wrap_angle(a: float) -> float:
     """Angle wrapped to (-pi, pi]: ``a`` itself inside, else ``a`` less whole turns.
 
     Arithmetic, not atan2(sin a, cos a): an angle inside is returned as it is (no rounding), and
-    the compiled controllers spent a tenth of their time in that atan2 and its sine and cosine.
+    that atan2 with its sine and cosine was about 5 % of the batch kernel's time.
     """
     if -math.pi < a <= math.pi:
         return a
