@@ -360,51 +360,71 @@ def _axpy_held(s: tuple[float, ...], h: float, k: tuple[float, ...]) -> tuple[fl
     )  # fmt: skip
 
 
+# RK4's weighted sum k1 + 2 k2 + 2 k3 + k4 is taken a stage at a time, in that order (the same
+# operations as the one expression), so that a stage's derivative is dead once it is added: with
+# four derivatives alive at the end the block loop spilled a fifth of its vector registers.
 @partial(_njit_numpy_div, inline="llvm", python=False)
-def _rk4_combine(
-    s: tuple[float, ...],
-    h6: float,
-    a: tuple[float, ...],
-    b: tuple[float, ...],
-    c: tuple[float, ...],
-    d: tuple[float, ...],
-) -> tuple[float, ...]:
-    """s + h6 (a + 2 b + 2 c + d) for 17-tuples, then the quaternion renormalised."""
-    x = _rk4_combine_held(s, h6, a, b, c, d)
+def _sum2(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
+    """a + 2 b for the rigid body's 13 entries."""
     return (
-        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
-        s[13] + h6 * (a[13] + 2.0 * b[13] + 2.0 * c[13] + d[13]),
-        s[14] + h6 * (a[14] + 2.0 * b[14] + 2.0 * c[14] + d[14]),
-        s[15] + h6 * (a[15] + 2.0 * b[15] + 2.0 * c[15] + d[15]),
-        s[16] + h6 * (a[16] + 2.0 * b[16] + 2.0 * c[16] + d[16]),
+        a[0] + 2.0 * b[0], a[1] + 2.0 * b[1], a[2] + 2.0 * b[2], a[3] + 2.0 * b[3], a[4] + 2.0 * b[4],
+        a[5] + 2.0 * b[5], a[6] + 2.0 * b[6], a[7] + 2.0 * b[7], a[8] + 2.0 * b[8], a[9] + 2.0 * b[9],
+        a[10] + 2.0 * b[10], a[11] + 2.0 * b[11], a[12] + 2.0 * b[12],
     )  # fmt: skip
 
 
 @partial(_njit_numpy_div, inline="llvm", python=False)
-def _rk4_combine_held(
-    s: tuple[float, ...],
-    h6: float,
-    a: tuple[float, ...],
-    b: tuple[float, ...],
-    c: tuple[float, ...],
-    d: tuple[float, ...],
-) -> tuple[float, ...]:
-    """:func:`_rk4_combine` for the rigid body (a..d at least 13-tuples), the rotor thrusts s[13:17] held."""
-    x0 = s[0] + h6 * (a[0] + 2.0 * b[0] + 2.0 * c[0] + d[0])
-    x1 = s[1] + h6 * (a[1] + 2.0 * b[1] + 2.0 * c[1] + d[1])
-    x2 = s[2] + h6 * (a[2] + 2.0 * b[2] + 2.0 * c[2] + d[2])
-    x3 = s[3] + h6 * (a[3] + 2.0 * b[3] + 2.0 * c[3] + d[3])
-    x4 = s[4] + h6 * (a[4] + 2.0 * b[4] + 2.0 * c[4] + d[4])
-    x5 = s[5] + h6 * (a[5] + 2.0 * b[5] + 2.0 * c[5] + d[5])
-    x6 = s[6] + h6 * (a[6] + 2.0 * b[6] + 2.0 * c[6] + d[6])
-    x7 = s[7] + h6 * (a[7] + 2.0 * b[7] + 2.0 * c[7] + d[7])
-    x8 = s[8] + h6 * (a[8] + 2.0 * b[8] + 2.0 * c[8] + d[8])
-    x9 = s[9] + h6 * (a[9] + 2.0 * b[9] + 2.0 * c[9] + d[9])
-    x10 = s[10] + h6 * (a[10] + 2.0 * b[10] + 2.0 * c[10] + d[10])
-    x11 = s[11] + h6 * (a[11] + 2.0 * b[11] + 2.0 * c[11] + d[11])
-    x12 = s[12] + h6 * (a[12] + 2.0 * b[12] + 2.0 * c[12] + d[12])
+def _sum1(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
+    """a + b for the rigid body's 13 entries."""
+    return (
+        a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3], a[4] + b[4], a[5] + b[5], a[6] + b[6],
+        a[7] + b[7], a[8] + b[8], a[9] + b[9], a[10] + b[10], a[11] + b[11], a[12] + b[12],
+    )  # fmt: skip
+
+
+@partial(_njit_numpy_div, inline="llvm", python=False)
+def _sum2_lag(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
+    """a + 2 b for 17-tuples."""
+    x = _sum2(a, b)
+    return (
+        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
+        a[13] + 2.0 * b[13], a[14] + 2.0 * b[14], a[15] + 2.0 * b[15], a[16] + 2.0 * b[16],
+    )  # fmt: skip
+
+
+@partial(_njit_numpy_div, inline="llvm", python=False)
+def _sum1_lag(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
+    """a + b for 17-tuples."""
+    x = _sum1(a, b)
+    return (
+        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
+        a[13] + b[13], a[14] + b[14], a[15] + b[15], a[16] + b[16],
+    )  # fmt: skip
+
+
+@partial(_njit_numpy_div, inline="llvm", python=False)
+def _rk4_finish(s: tuple[float, ...], h6: float, k: tuple[float, ...]) -> tuple[float, ...]:
+    """s + h6 k for 17-tuples (k RK4's weighted sum), then the quaternion renormalised."""
+    x = _rk4_finish_held(s, h6, k)
+    return (
+        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
+        s[13] + h6 * k[13], s[14] + h6 * k[14], s[15] + h6 * k[15], s[16] + h6 * k[16],
+    )  # fmt: skip
+
+
+@partial(_njit_numpy_div, inline="llvm", python=False)
+def _rk4_finish_held(s: tuple[float, ...], h6: float, k: tuple[float, ...]) -> tuple[float, ...]:
+    """:func:`_rk4_finish` for the rigid body (k at least a 13-tuple), the rotor thrusts s[13:17] held."""
+    x6 = s[6] + h6 * k[6]
+    x7 = s[7] + h6 * k[7]
+    x8 = s[8] + h6 * k[8]
+    x9 = s[9] + h6 * k[9]
     n = math.sqrt(x6 * x6 + x7 * x7 + x8 * x8 + x9 * x9)
-    return (x0, x1, x2, x3, x4, x5, x6 / n, x7 / n, x8 / n, x9 / n, x10, x11, x12, s[13], s[14], s[15], s[16])
+    return (
+        s[0] + h6 * k[0], s[1] + h6 * k[1], s[2] + h6 * k[2], s[3] + h6 * k[3], s[4] + h6 * k[4],
+        s[5] + h6 * k[5], x6 / n, x7 / n, x8 / n, x9 / n, s[10] + h6 * k[10], s[11] + h6 * k[11],
+        s[12] + h6 * k[12], s[13], s[14], s[15], s[16],
+    )  # fmt: skip
 
 
 @partial(_njit_numpy_div, inline="always")
@@ -487,19 +507,25 @@ def _integrator(held: bool) -> Any:
                 wm, tm = _lane3(B, B_W0, lane, fm), _lane3(B, B_T0, lane, fm)
                 wb, tb = _lane3(B, B_W0, lane, fb), _lane3(B, B_T0, lane, fb)
                 if held:  # the rotors give the command all along: only the rigid body moves
-                    k1 = _rhs_body(s, wa, ta, pp)
-                    k2 = _rhs_body(_axpy_held(s, hh, k1), wm, tm, pp)
-                    k3 = _rhs_body(_axpy_held(s, hh, k2), wm, tm, pp)
-                    k4 = _rhs_body(_axpy_held(s, h, k3), wb, tb, pp)
-                    _store_state(B, lane, _rk4_combine_held(s, h6, k1, k2, k3, k4))
+                    k = _rhs_body(s, wa, ta, pp)
+                    acc = k
+                    k = _rhs_body(_axpy_held(s, hh, k), wm, tm, pp)
+                    acc = _sum2(acc, k)
+                    k = _rhs_body(_axpy_held(s, hh, k), wm, tm, pp)
+                    acc = _sum2(acc, k)
+                    k = _rhs_body(_axpy_held(s, h, k), wb, tb, pp)
+                    _store_state(B, lane, _rk4_finish_held(s, h6, _sum1(acc, k)))
                 else:
                     o = B_F * L + lane
                     fc = (B[o], B[o + L], B[o + 2 * L], B[o + 3 * L])
-                    k1 = _rhs(s, fc, wa, ta, pp)
-                    k2 = _rhs(_axpy(s, hh, k1), fc, wm, tm, pp)
-                    k3 = _rhs(_axpy(s, hh, k2), fc, wm, tm, pp)
-                    k4 = _rhs(_axpy(s, h, k3), fc, wb, tb, pp)
-                    _store_state(B, lane, _rk4_combine(s, h6, k1, k2, k3, k4))
+                    k = _rhs(s, fc, wa, ta, pp)
+                    acc = k
+                    k = _rhs(_axpy(s, hh, k), fc, wm, tm, pp)
+                    acc = _sum2_lag(acc, k)
+                    k = _rhs(_axpy(s, hh, k), fc, wm, tm, pp)
+                    acc = _sum2_lag(acc, k)
+                    k = _rhs(_axpy(s, h, k), fc, wb, tb, pp)
+                    _store_state(B, lane, _rk4_finish(s, h6, _sum1_lag(acc, k)))
 
     integrate_block.__doc__ = _INTEGRATE_DOC + (_HELD_DOC if held else "")
     integrate_block.__name__ = integrate_block.__qualname__ = (
