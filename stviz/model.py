@@ -291,30 +291,30 @@ def _rhs_body(
     ty = arm * (f2 - f4)
     tz = d * ((f1 + f3) - (f2 + f4))
 
-    # body z axis in world = third column of R(q)
-    bzx = 2.0 * (qx * qz + qw * qy) * inv_n2
-    bzy = 2.0 * (qy * qz - qw * qx) * inv_n2
-    bzz = (qw * qw - qx * qx - qy * qy + qz * qz) * inv_n2
-
-    # air-relative drag: the wind force of DESIGN §5
+    # The accelerations are written for few operations: u/m scales the body z axis (the third
+    # column of R(q) / |q|^2) in one factor, the drag is per unit mass, and w x J w is q r (Izz -
+    # Iyy), ... (four multiplications and a subtraction fewer per axis than J w formed first).
+    a1 = u * inv_m * inv_n2
+    a2 = 2.0 * a1
+    # air-relative drag: the wind force of DESIGN section 5
     rvx, rvy, rvz = w[0] - s[3], w[1] - s[4], w[2] - s[5]
-    c = pp[P_CLIN] + pp[P_CQUAD] * math.sqrt(rvx * rvx + rvy * rvy + rvz * rvz)
+    cm = (pp[P_CLIN] + pp[P_CQUAD] * math.sqrt(rvx * rvx + rvy * rvy + rvz * rvz)) * inv_m
 
     return (
         s[3],
         s[4],
         s[5],
-        (u * bzx + c * rvx) * inv_m,
-        (u * bzy + c * rvy) * inv_m,
-        (u * bzz + c * rvz) * inv_m - pp[P_G],
+        (qx * qz + qw * qy) * a2 + cm * rvx,
+        (qy * qz - qw * qx) * a2 + cm * rvy,
+        (qw * qw - qx * qx - qy * qy + qz * qz) * a1 + cm * rvz - pp[P_G],
         0.5 * (-qx * p - qy * q - qz * r),
         0.5 * (qw * p + qy * r - qz * q),
         0.5 * (qw * q - qx * r + qz * p),
         0.5 * (qw * r + qx * q - qy * p),
         # J w' = tau + tau_dist - w x J w   (gyroscopic term stays in the plant)
-        (tx + td[0] - (q * izz * r - r * iyy * q)) * pp[P_INV_IXX],
-        (ty + td[1] - (r * ixx * p - p * izz * r)) * pp[P_INV_IYY],
-        (tz + td[2] - (p * iyy * q - q * ixx * p)) * pp[P_INV_IZZ],
+        (tx + td[0] - q * r * (izz - iyy)) * pp[P_INV_IXX],
+        (ty + td[1] - r * p * (ixx - izz)) * pp[P_INV_IYY],
+        (tz + td[2] - p * q * (iyy - ixx)) * pp[P_INV_IZZ],
     )
 
 
