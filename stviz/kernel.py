@@ -102,8 +102,8 @@ from stviz.model import (
     P_YAW,
     PARAM_SIZE,
     STATE_SIZE,
+    attitude,
     euler_from_quat,
-    euler_rates,
     integrate_block,
     integrate_block_held,
     lane_state,
@@ -475,17 +475,17 @@ def _observe(
     rz = _b(B, KB_R + R_ALT, ln)
 
     # observation in the heading frame (stviz.control.base.observe), of what the controller sees
-    roll, pitch, yaw = euler_from_quat(xm[6], xm[7], xm[8], xm[9])
-    droll, dpitch, dyaw = euler_rates(roll, pitch, xm[10], xm[11], xm[12])
-    c, s = math.cos(yaw), math.sin(yaw)
+    roll, pitch, yaw, droll, dpitch, dyaw, c, s, tan_roll, tan_pitch, cos_tilt = attitude(
+        xm[6], xm[7], xm[8], xm[9], xm[10], xm[11], xm[12]
+    )
     vx, vy = xm[0] - rx, xm[1] - ry
     ep0, ep1 = c * vx + s * vy, -s * vx + c * vy
     vx, vy = xm[3] - rdx, xm[4] - rdy
     ev0, ev1 = c * vx + s * vy, -s * vx + c * vy
     ra0, ra1 = c * rddx + s * rddy, -s * rddx + c * rddy
     rj0, rj1 = c * rdddx + s * rdddy, -s * rdddx + c * rdddy
-    ex1, ex2, ex3, ex4 = axis_errors(SIGMA_X, g, ep0, ev0, pitch, dpitch, 0.0, 0.0, ra0, rj0)
-    ey1, ey2, ey3, ey4 = axis_errors(SIGMA_Y, g, ep1, ev1, roll, droll, 0.0, 0.0, ra1, rj1)
+    ex1, ex2, ex3, ex4 = axis_errors(SIGMA_X, g, ep0, ev0, tan_pitch, dpitch, 0.0, 0.0, ra0, rj0)
+    ey1, ey2, ey3, ey4 = axis_errors(SIGMA_Y, g, ep1, ev1, tan_roll, droll, 0.0, 0.0, ra1, rj1)
 
     # common loops (stviz.control.base.Controller.update)
     thrust = altitude_thrust(
@@ -496,8 +496,7 @@ def _observe(
         rz,
         _b(B, KB_G + G_ALT_KP, ln),
         _b(B, KB_G + G_ALT_KD, ln),
-        roll,
-        pitch,
+        cos_tilt,
     )
     tau_z = yaw_torque(
         _b(B, KB_G + G_YAW_A1, ln), _b(B, KB_G + G_YAW_A2, ln), yaw, dyaw, _b(B, KB_R + R_YAW, ln)

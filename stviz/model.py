@@ -144,27 +144,80 @@ def quat_from_euler(roll: float, pitch: float, yaw: float) -> NDArray[np.float64
 
 
 @njit
-def euler_from_quat(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
-    """Unit quaternion -> ZYX Euler (roll, pitch, yaw) in rad; pitch in [-pi/2, pi/2]."""
-    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+def _euler_terms(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float, float, float]:
+    """The arguments of the ZYX Euler angles of a unit quaternion: roll = atan2(a_r, b_r),
+    pitch = asin(s_p) (clamped to [-1, 1]), yaw = atan2(a_y, b_y); returns (a_r, b_r, s_p, a_y, b_y)."""
     sp = 2.0 * (qw * qy - qz * qx)
-    sp = min(1.0, max(-1.0, sp))
-    pitch = math.asin(sp)
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return roll, pitch, yaw
+    return (
+        2.0 * (qw * qx + qy * qz),
+        1.0 - 2.0 * (qx * qx + qy * qy),
+        min(1.0, max(-1.0, sp)),
+        2.0 * (qw * qz + qx * qy),
+        1.0 - 2.0 * (qy * qy + qz * qz),
+    )
 
 
 @njit
-def euler_rates(roll: float, pitch: float, p: float, q: float, r: float) -> tuple[float, float, float]:
-    """Body rates (p, q, r) rad/s -> ZYX Euler rates (roll', pitch', yaw') rad/s."""
-    sr, cr = math.sin(roll), math.cos(roll)
-    cp = math.cos(pitch)
+def euler_from_quat(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
+    """Unit quaternion -> ZYX Euler (roll, pitch, yaw) in rad; pitch in [-pi/2, pi/2]."""
+    ar, br, sp, ay, by = _euler_terms(qw, qx, qy, qz)
+    return math.atan2(ar, br), math.asin(sp), math.atan2(ay, by)
+
+
+@njit
+def _euler_rates_sc(
+    sr: float, cr: float, sp: float, cp: float, p: float, q: float, r: float
+) -> tuple[float, float, float]:
+    """:func:`euler_rates` from the sines and cosines of roll and pitch."""
     cp = cp if abs(cp) > 1e-6 else math.copysign(1e-6, cp)
-    tp = math.sin(pitch) / cp
+    tp = sp / cp
     droll = p + (q * sr + r * cr) * tp
     dpitch = q * cr - r * sr
     dyaw = (q * sr + r * cr) / cp
     return droll, dpitch, dyaw
+
+
+@njit
+def euler_rates(roll: float, pitch: float, p: float, q: float, r: float) -> tuple[float, float, float]:
+    """Body rates (p, q, r) rad/s -> ZYX Euler rates (roll', pitch', yaw') rad/s.
+
+    Near straight up or down the cosine of pitch that divides is held at 1e-6 with its sign.
+    """
+    return _euler_rates_sc(math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch), p, q, r)
+
+
+@njit
+def _unit(a: float, b: float) -> tuple[float, float]:
+    """(sin, cos) of atan2(a, b), from a and b: (0, 1) where atan2 has no direction (a = b = 0)."""
+    h = math.sqrt(a * a + b * b)
+    if h > 0.0:
+        return a / h, b / h
+    return 0.0, 1.0
+
+
+@njit
+def attitude(
+    qw: float, qx: float, qy: float, qz: float, p: float, q: float, r: float
+) -> tuple[float, float, float, float, float, float, float, float, float, float, float]:
+    """What a controller observes of unit quaternion (qw..qz) and body rates (p, q, r) rad/s.
+
+    Returns (roll, pitch, yaw, roll', pitch', yaw', cos yaw, sin yaw, tan roll, tan pitch,
+    cos roll cos pitch). The angles are :func:`euler_from_quat`'s, bit for bit. Their sines and
+    cosines come from the quaternion's own entries (sin roll = a_r / |(a_r, b_r)|, sin pitch = s_p,
+    cos pitch = sqrt(1 - s_p^2), ...), not from sin and cos of the angles: the same numbers up to
+    rounding, at a square root and a division each instead of a sine and a cosine (the library's
+    trigonometry was about a seventh of the batch kernel's time). The cosines that divide (tan roll,
+    tan pitch, the rates) are held at 1e-6 with their sign, as :func:`euler_rates` holds pitch's.
+    """
+    ar, br, sp, ay, by = _euler_terms(qw, qx, qy, qz)
+    roll, pitch, yaw = math.atan2(ar, br), math.asin(sp), math.atan2(ay, by)
+    sr, cr = _unit(ar, br)
+    sy, cy = _unit(ay, by)
+    cp = math.sqrt((1.0 - sp) * (1.0 + sp))
+    droll, dpitch, dyaw = _euler_rates_sc(sr, cr, sp, cp, p, q, r)
+    tr = sr / (cr if abs(cr) > 1e-6 else math.copysign(1e-6, cr))
+    tp = sp / (cp if cp > 1e-6 else 1e-6)
+    return roll, pitch, yaw, droll, dpitch, dyaw, cy, sy, tr, tp, cr * cp
 
 
 def rotation_matrix(quat: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -27,7 +27,7 @@ from stviz.control.laws import (
     wrap_angle,
     yaw_torque,
 )
-from stviz.model import VehicleParams, derivative, initial_state
+from stviz.model import VehicleParams, attitude, derivative, initial_state, quat_from_euler
 
 G = 9.81
 
@@ -48,7 +48,7 @@ ANGLE = math.atan(0.5)
 
 
 def _errors(sigma: float) -> tuple[float, float, float, float]:
-    return axis_errors(sigma, G, 3.0, 0.5, ANGLE, 0.2, 1.0, 2.0, 0.4, 0.1)
+    return axis_errors(sigma, G, 3.0, 0.5, math.tan(ANGLE), 0.2, 1.0, 2.0, 0.4, 0.1)
 
 
 def test_e1_is_position_error():
@@ -150,31 +150,34 @@ def test_first_order_smc_with_tanh_is_minus_k_tanh_s_over_eps():
 # m = 1.1, z = 1.5, z' = 0.4, z_d = 2, kp = 3, kd = 2:
 # c1 = -kd z' - kp (z - z_d) = -0.8 + 1.5 = 0.7;  m (c1 + g) = 1.1 * 10.51 = 11.561
 def test_altitude_thrust_hover_is_m_g():
-    assert altitude_thrust(1.1, G, 2.0, 0.0, 2.0, 3.0, 2.0, 0.0, 0.0) == pytest.approx(1.1 * 9.81)
+    assert altitude_thrust(1.1, G, 2.0, 0.0, 2.0, 3.0, 2.0, 1.0) == pytest.approx(1.1 * 9.81)
 
 
 def test_altitude_thrust_is_m_c1_plus_g_level():
-    assert altitude_thrust(1.1, G, 1.5, 0.4, 2.0, 3.0, 2.0, 0.0, 0.0) == pytest.approx(11.561)
+    assert altitude_thrust(1.1, G, 1.5, 0.4, 2.0, 3.0, 2.0, 1.0) == pytest.approx(11.561)
 
 
 def test_altitude_thrust_divides_by_cos_roll_cos_pitch():
+    assert altitude_thrust(1.1, G, 1.5, 0.4, 2.0, 3.0, 2.0, 0.72) == pytest.approx(11.561 / 0.72)
+    # what the controllers pass is attitude()'s cos roll cos pitch, whichever way the tilt goes
     roll, pitch = math.acos(0.9), math.acos(0.8)  # cos roll cos pitch = 0.72
-    u = altitude_thrust(1.1, G, 1.5, 0.4, 2.0, 3.0, 2.0, roll, pitch)
-    assert u == pytest.approx(11.561 / 0.72)  # 16.0569...
-    u = altitude_thrust(1.1, G, 1.5, 0.4, 2.0, 3.0, 2.0, -roll, -pitch)
-    assert u == pytest.approx(11.561 / 0.72)  # tilt direction does not matter
+    for sr, sp in ((1, 1), (-1, -1), (1, -1)):
+        cos_tilt = attitude(*quat_from_euler(sr * roll, sp * pitch, 0.3), 0.0, 0.0, 0.0)[10]
+        assert cos_tilt == pytest.approx(0.72, abs=1e-15)
+        u = altitude_thrust(1.1, G, 1.5, 0.4, 2.0, 3.0, 2.0, cos_tilt)
+        assert u == pytest.approx(11.561 / 0.72)  # 16.0569...
 
 
 def test_altitude_tilt_guard_holds_the_divisor_at_one_half():
     # roll = pitch = 1.2 rad: cos^2(1.2) = 0.131 < 0.5, held at 0.5: 11.561 / 0.5
-    assert altitude_thrust(1.1, G, 1.5, 0.4, 2.0, 3.0, 2.0, 1.2, 1.2) == pytest.approx(23.122)
+    assert altitude_thrust(1.1, G, 1.5, 0.4, 2.0, 3.0, 2.0, math.cos(1.2) ** 2) == pytest.approx(23.122)
     # upside down, cos roll cos pitch = -1: still held at +0.5, never a negative divisor
-    assert altitude_thrust(1.1, G, 1.5, 0.4, 2.0, 3.0, 2.0, math.pi, 0.0) == pytest.approx(23.122)
+    assert altitude_thrust(1.1, G, 1.5, 0.4, 2.0, 3.0, 2.0, -1.0) == pytest.approx(23.122)
 
 
 def test_altitude_thrust_is_never_negative():
     # z = 10 above z_d = 2: c1 = -3 * 8 = -24, c1 + g < 0: the rotors cannot pull down
-    assert altitude_thrust(1.1, G, 10.0, 0.0, 2.0, 3.0, 2.0, 0.0, 0.0) == 0.0
+    assert altitude_thrust(1.1, G, 10.0, 0.0, 2.0, 3.0, 2.0, 1.0) == 0.0
 
 
 # --- yaw (eq 14) ------------------------------------------------------------------

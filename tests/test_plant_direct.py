@@ -34,6 +34,7 @@ from stviz.model import (
     P_TAUM,
     P_YAW,
     VehicleParams,
+    attitude,
     derivative,
     euler_from_quat,
     euler_rates,
@@ -322,6 +323,44 @@ def test_euler_rates_guard_the_division_at_straight_up():
     assert euler_rates(0.0, math.pi / 2 + 1e-8, 0.0, 0.0, 1e-6) == pytest.approx((-1.0, 0.0, -1.0))
     # outside the guard (cos = sin(1.5e-6) = 1.5e-6 > 1e-6) the cosine itself divides: r = 1.5e-6 gives 1
     assert euler_rates(0.0, math.pi / 2 - 1.5e-6, 0.0, 0.0, 1.5e-6) == pytest.approx((1.0, 0.0, 1.0))
+
+
+def test_attitude_gives_the_angles_their_rates_and_trigonometry_from_the_quaternion():
+    # Q = (6, 2, 4, 5)/9, in 81ths (see above): roll = atan2(64, 41), sin pitch = 28/81, yaw = atan2(76, -1);
+    # 64^2 + 41^2 = 81^2 - 28^2 = 76^2 + 1 = 5777, so cos pitch = sqrt(5777)/81, tan roll = 64/41,
+    # tan pitch = 28/sqrt(5777), cos yaw = -1/sqrt(5777), sin yaw = 76/sqrt(5777), cos roll cos pitch = 41/81
+    h = math.sqrt(5777.0)
+    got = attitude(*Q, 1.0, 2.0, 3.0)
+    assert got[:3] == euler_from_quat(*Q)  # the angles, bit for bit
+    # rates: k = q sin(roll) + r cos(roll) = (128 + 123)/h; roll' = 1 + k tan(pitch), pitch' = (82 - 192)/h,
+    # yaw' = k / cos(pitch)
+    k = 251.0 / h
+    assert got[3:6] == pytest.approx((1 + k * 28 / h, -110.0 / h, k * 81 / h), rel=1e-14)
+    assert got[6:] == pytest.approx((-1 / h, 76 / h, 64 / 41, 28 / h, 41 / 81), rel=1e-14)
+
+
+def test_attitude_agrees_with_the_trigonometry_of_the_angles_everywhere():
+    rng = np.random.default_rng(5)
+    for q in rng.normal(size=(500, 4)):
+        q /= np.linalg.norm(q)
+        w = tuple(rng.normal(size=3))
+        roll, pitch, yaw, *rest = attitude(*q, *w)
+        assert rest[:3] == pytest.approx(euler_rates(roll, pitch, *w), rel=1e-9, abs=1e-12)
+        assert rest[3:] == pytest.approx(
+            (math.cos(yaw), math.sin(yaw), math.tan(roll), math.tan(pitch), math.cos(roll) * math.cos(pitch)),
+            rel=1e-9,
+            abs=1e-12,
+        )
+
+
+def test_attitude_stays_finite_straight_up_and_at_a_level_roll_of_ninety_degrees():
+    h = math.sqrt(0.5)
+    up = attitude(h, 0.0, h, 0.0, 0.1, 0.2, 0.3)  # pitch +90 deg: roll and yaw have no direction
+    assert all(math.isfinite(v) for v in up)
+    assert up[1] == pytest.approx(math.pi / 2) and up[9] == pytest.approx(1e6, rel=1e-9)  # tan held: 1/1e-6
+    side = attitude(h, h, 0.0, 0.0, 0.1, 0.2, 0.3)  # roll 90 deg: cos roll (-2e-16 here) held at -1e-6
+    assert all(math.isfinite(v) for v in side)
+    assert side[0] == pytest.approx(math.pi / 2) and side[8] == pytest.approx(-1e6, rel=1e-6)
 
 
 def test_initial_state_puts_each_part_in_its_place():

@@ -13,7 +13,6 @@ Plug-in controllers (``stviz.plugins``) subclass the same class: they declare
 from __future__ import annotations
 
 import inspect
-import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar
@@ -23,7 +22,7 @@ from numpy.typing import NDArray
 
 from stviz.control import laws
 from stviz.control.gains import Gains
-from stviz.model import VehicleParams, euler_from_quat, euler_rates
+from stviz.model import VehicleParams, attitude
 from stviz.reference import RefSample
 
 
@@ -47,7 +46,8 @@ class Observation:
 
     ``errors`` (2, 4): e1..e4 for x then y (m, m/s, m/s^2, m/s^3);
     ``angle``, ``angle_rate`` (2,): pitch for x, roll for y (rad, rad/s);
-    ``ref_acc`` (2,) m/s^2 reference acceleration in the heading frame.
+    ``ref_acc`` (2,) m/s^2 reference acceleration in the heading frame;
+    ``cos_tilt``: cos(roll) cos(pitch), what the altitude loop divides by.
     """
 
     euler: tuple[float, float, float]
@@ -56,13 +56,14 @@ class Observation:
     angle: tuple[float, float]
     angle_rate: tuple[float, float]
     ref_acc: tuple[float, float]
+    cos_tilt: float
 
 
 def observe(x: NDArray[np.float64], ref: RefSample, g: float) -> Observation:
     """Errors and attitude of state ``x`` (17,) against ``ref``, for gravity ``g`` m/s^2."""
-    roll, pitch, yaw = euler_from_quat(x[6], x[7], x[8], x[9])
-    droll, dpitch, dyaw = euler_rates(roll, pitch, x[10], x[11], x[12])
-    c, s = math.cos(yaw), math.sin(yaw)
+    roll, pitch, yaw, droll, dpitch, dyaw, c, s, tan_roll, tan_pitch, cos_tilt = attitude(
+        x[6], x[7], x[8], x[9], x[10], x[11], x[12]
+    )
 
     def heading(vx: float, vy: float) -> tuple[float, float]:
         return c * vx + s * vy, -s * vx + c * vy
@@ -73,10 +74,13 @@ def observe(x: NDArray[np.float64], ref: RefSample, g: float) -> Observation:
     rj = heading(ref.jerk[0], ref.jerk[1])
     angle = (pitch, roll)
     angle_rate = (dpitch, droll)
+    tan_angle = (tan_pitch, tan_roll)
     errors = np.empty((2, 4))
     for i, sigma in enumerate((laws.SIGMA_X, laws.SIGMA_Y)):
-        errors[i] = laws.axis_errors(sigma, g, ep[i], ev[i], angle[i], angle_rate[i], 0.0, 0.0, ra[i], rj[i])
-    return Observation((roll, pitch, yaw), (droll, dpitch, dyaw), errors, angle, angle_rate, ra)
+        errors[i] = laws.axis_errors(
+            sigma, g, ep[i], ev[i], tan_angle[i], angle_rate[i], 0.0, 0.0, ra[i], rj[i]
+        )
+    return Observation((roll, pitch, yaw), (droll, dpitch, dyaw), errors, angle, angle_rate, ra, cos_tilt)
 
 
 #: length of a controller's state vector, the layout the compiled kernel keeps per vehicle
@@ -165,8 +169,7 @@ class Controller(ABC):
     def altitude(self, x: NDArray[np.float64], ref: RefSample, obs: Observation) -> float:
         """Collective thrust (N) for state ``x`` (17,): the paper's altitude PD (eq 11-12)."""
         p, alt = self.params, self.gains.altitude
-        roll, pitch, _ = obs.euler
-        return laws.altitude_thrust(p.mass, p.gravity, x[2], x[5], ref.pos[2], alt.kp, alt.kd, roll, pitch)
+        return laws.altitude_thrust(p.mass, p.gravity, x[2], x[5], ref.pos[2], alt.kp, alt.kd, obs.cos_tilt)
 
     def yaw(self, obs: Observation, ref: RefSample) -> float:
         """Yaw torque (N m): the paper's yaw PD (eq 14)."""

@@ -36,7 +36,7 @@ def axis_errors(
     g: float,
     pos: float,
     vel: float,
-    angle: float,
+    tan_angle: float,
     angle_rate: float,
     r: float,
     rd: float,
@@ -48,9 +48,9 @@ def axis_errors(
     ``e3 = sigma g tan(a) - r''`` and ``e4 = sigma g a' sec^2(a) - r'''`` are the
     acceleration and jerk errors implied by the attitude (the paper writes
     ``phi - y_d'`` and ``phi'``, dropping g and mistyping the derivative order).
-    Units: m, m/s, m/s^2, m/s^3.
+    ``tan_angle`` is tan(a) (``stviz.model.attitude`` gives it). Units: m, m/s, m/s^2, m/s^3.
     """
-    t = math.tan(angle)
+    t = tan_angle
     e1 = pos - r
     e2 = vel - rd
     e3 = sigma * g * t - rdd
@@ -182,16 +182,16 @@ def altitude_thrust(
     z_ref: float,
     kp: float,
     kd: float,
-    roll: float,
-    pitch: float,
+    cos_tilt: float,
 ) -> float:
     """Eq 11-12: u = m (c1 + g) / (cos(phi) cos(theta)), c1 = -kd z' - kp (z - z_d). N.
 
-    The tilt compensation is guarded: below cos(phi)cos(theta) = 0.5 (60 deg) it is
-    held there instead of dividing by a vanishing number.
+    ``cos_tilt`` is cos(phi) cos(theta) (``stviz.model.attitude`` gives it). The tilt
+    compensation is guarded: below cos(phi)cos(theta) = 0.5 (60 deg) it is held there
+    instead of dividing by a vanishing number.
     """
     c1 = -kd * vz - kp * (z - z_ref)
-    tilt = max(0.5, math.cos(roll) * math.cos(pitch))
+    tilt = max(0.5, cos_tilt)
     return max(0.0, mass * (c1 + g) / tilt)
 
 
