@@ -326,9 +326,10 @@ def _rhs_body(
     td: tuple[float, float, float],
     pp: tuple[float, ...],
 ) -> tuple[float, ...]:
-    """The rigid body's derivative (13-tuple: position, velocity, quaternion, rates) of state ``s``
-    (17-tuple; its rotors give thrusts s[13:17] N), world wind ``w`` (m/s), body torque
-    disturbance ``td`` (N m), parameters ``pp`` (``P_*``)."""
+    """The rigid body's derivative (13-tuple: position, velocity, quaternion, rates; the quaternion's
+    entries are 2 q', see :func:`_axpy_held`) of state ``s`` (17-tuple; its rotors give thrusts
+    s[13:17] N), world wind ``w`` (m/s), body torque disturbance ``td`` (N m), parameters ``pp``
+    (``P_*``)."""
     qw, qx, qy, qz = s[6], s[7], s[8], s[9]
     p, q, r = s[10], s[11], s[12]
     f1, f2, f3, f4 = s[13], s[14], s[15], s[16]
@@ -360,10 +361,11 @@ def _rhs_body(
         (qx * qz + qw * qy) * a2 + cm * rvx,
         (qy * qz - qw * qx) * a2 + cm * rvy,
         (qw * qw - qx * qx - qy * qy + qz * qz) * a1 + cm * rvz - pp[P_G],
-        0.5 * (-qx * p - qy * q - qz * r),
-        0.5 * (qw * p + qy * r - qz * q),
-        0.5 * (qw * q - qx * r + qz * p),
-        0.5 * (qw * r + qx * q - qy * p),
+        # 2 q' (the half is in the steps: see _axpy_held)
+        -qx * p - qy * q - qz * r,
+        qw * p + qy * r - qz * q,
+        qw * q - qx * r + qz * p,
+        qw * r + qx * q - qy * p,
         # J w' = tau + tau_dist - w x J w   (gyroscopic term stays in the plant)
         (tx + td[0] - q * r * (izz - iyy)) * pp[P_INV_IXX],
         (ty + td[1] - r * p * (ixx - izz)) * pp[P_INV_IYY],
@@ -379,8 +381,9 @@ def _rhs(
     td: tuple[float, float, float],
     pp: tuple[float, ...],
 ) -> tuple[float, ...]:
-    """State derivative (17-tuple) of state ``s`` (17-tuple) under rotor command ``fc`` (N),
-    world wind ``w`` (m/s), body torque disturbance ``td`` (N m), parameters ``pp`` (``P_*``)."""
+    """State derivative (17-tuple, with 2 q' as :func:`_rhs_body`) of state ``s`` (17-tuple) under
+    rotor command ``fc`` (N), world wind ``w`` (m/s), body torque disturbance ``td`` (N m),
+    parameters ``pp`` (``P_*``)."""
     d = _rhs_body(s, w, td, pp)
     taum = pp[P_TAUM]
     lag = taum > 0.0
@@ -405,10 +408,16 @@ def _axpy(s: tuple[float, ...], h: float, k: tuple[float, ...]) -> tuple[float, 
 
 @partial(_njit_numpy_div, inline="llvm", python=False)
 def _axpy_held(s: tuple[float, ...], h: float, k: tuple[float, ...]) -> tuple[float, ...]:
-    """s + h k for the rigid body (k a 13-tuple), the rotor thrusts s[13:17] held: a 17-tuple."""
+    """s + h k for the rigid body (k a 13-tuple), the rotor thrusts s[13:17] held: a 17-tuple.
+
+    The derivatives give 2 q' for the quaternion (k[6:10]), and the half is taken here, on the
+    step: (h / 2) (2 q') has the bits of h q', since halving is exact, and it is one
+    multiplication a step instead of four a stage.
+    """
+    hq = 0.5 * h
     return (
         s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4],
-        s[5] + h * k[5], s[6] + h * k[6], s[7] + h * k[7], s[8] + h * k[8], s[9] + h * k[9],
+        s[5] + h * k[5], s[6] + hq * k[6], s[7] + hq * k[7], s[8] + hq * k[8], s[9] + hq * k[9],
         s[10] + h * k[10], s[11] + h * k[11], s[12] + h * k[12], s[13], s[14], s[15], s[16],
     )  # fmt: skip
 
@@ -468,10 +477,11 @@ def _rk4_finish(s: tuple[float, ...], h6: float, k: tuple[float, ...]) -> tuple[
 @partial(_njit_numpy_div, inline="llvm", python=False)
 def _rk4_finish_held(s: tuple[float, ...], h6: float, k: tuple[float, ...]) -> tuple[float, ...]:
     """:func:`_rk4_finish` for the rigid body (k at least a 13-tuple), the rotor thrusts s[13:17] held."""
-    x6 = s[6] + h6 * k[6]
-    x7 = s[7] + h6 * k[7]
-    x8 = s[8] + h6 * k[8]
-    x9 = s[9] + h6 * k[9]
+    hq = 0.5 * h6  # k[6:10] sum 2 q' (see _axpy_held)
+    x6 = s[6] + hq * k[6]
+    x7 = s[7] + hq * k[7]
+    x8 = s[8] + hq * k[8]
+    x9 = s[9] + hq * k[9]
     n = math.sqrt(x6 * x6 + x7 * x7 + x8 * x8 + x9 * x9)
     return (
         s[0] + h6 * k[0], s[1] + h6 * k[1], s[2] + h6 * k[2], s[3] + h6 * k[3], s[4] + h6 * k[4],
@@ -654,7 +664,7 @@ def derivative(
     fc = (B[o], B[o + LANES], B[o + 2 * LANES], B[o + 3 * LANES])
     k = _rhs(lane_state(B, 0), fc, _lane3(B, B_W0, 0, 0.0), _lane3(B, B_T0, 0, 0.0), lane_params(B, 0))
     for i in range(STATE_SIZE):
-        out[i] = k[i]
+        out[i] = 0.5 * k[i] if 6 <= i < 10 else k[i]  # _rhs gives 2 q'
 
 
 @_njit_numpy_div
