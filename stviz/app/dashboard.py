@@ -66,6 +66,10 @@ RENDER_HZ = 20.0
 #: width (px) of the plots panel in the presentation layout: readable across a room on 1920x1080
 PRESENT_PLOTS_WIDTH = 760
 PC = {c: i for i, c in enumerate(PLOT_COLUMNS)}
+#: the notice lines with no notice: two lines of no-break space keep their height, so a notice
+#: that appears (a run finishing, an upload refused: two lines in the panel) does not push the
+#: controls below it down under the cursor
+_NO_NOTICE = "\u00a0  \n\u00a0"
 
 
 @dataclass(frozen=True)
@@ -368,7 +372,7 @@ class Dashboard:
         )
         self.status_md = gui.add_markdown("starting…")
         self.legend_md = gui.add_markdown("")
-        self.notice_md = gui.add_markdown("")
+        self.notice_md = gui.add_markdown(_NO_NOTICE)
 
         with gui.add_folder("Run"):
             names = list(builtin_presets())
@@ -674,7 +678,7 @@ class Dashboard:
         if not self._last_notice or self.loop.state_seq <= self._notice_seq:
             return
         self._last_notice = ""
-        self.notice_md.content = ""
+        self.notice_md.content = _NO_NOTICE
         for toast in self._toasts:
             with contextlib.suppress(Exception):  # a page that closed meanwhile
                 toast.remove()
