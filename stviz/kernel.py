@@ -400,9 +400,21 @@ DIVERGENCE_REASONS = {
 @_kjit_inline
 def _divergence(s: tuple[float, ...], ref_x: float, ref_y: float, ref_z: float) -> int:
     """Divergence code of state ``s`` (17-tuple) against the reference position (``DIV_*``; 0 = fine)."""
-    for i in range(STATE_SIZE):
-        if not math.isfinite(s[i]):
-            return DIV_NONFINITE
+    # x * 0.0 is +-0 for a finite x and NaN for an infinite or NaN one: one sum tests all 17
+    # entries (a loop over the tuple put it on the stack and tested them one by one)
+    z = (
+        (
+            ((s[0] * 0.0 + s[1] * 0.0) + (s[2] * 0.0 + s[3] * 0.0))
+            + ((s[4] * 0.0 + s[5] * 0.0) + (s[6] * 0.0 + s[7] * 0.0))
+        )
+        + (
+            ((s[8] * 0.0 + s[9] * 0.0) + (s[10] * 0.0 + s[11] * 0.0))
+            + ((s[12] * 0.0 + s[13] * 0.0) + (s[14] * 0.0 + s[15] * 0.0))
+        )
+        + s[16] * 0.0
+    )
+    if z != 0.0:  # NaN
+        return DIV_NONFINITE
     cos_tilt = 1.0 - 2.0 * (s[7] * s[7] + s[8] * s[8])
     if cos_tilt < _COS_MAX_TILT:
         return DIV_TILT

@@ -167,6 +167,18 @@ def test_check_state_codes():
     assert K.check_state(y, y[0], y[1], y[2]) == K.DIV_NONFINITE
 
 
+def test_check_state_finds_a_non_finite_entry_wherever_it_is_and_a_huge_finite_one_is_not():
+    x = load_preset("paper-sim").initial_state()
+    for i in range(len(x)):
+        for bad in (math.inf, -math.inf, math.nan):
+            y = x.copy()
+            y[i] = bad
+            assert K.check_state(y, x[0], x[1], x[2]) == K.DIV_NONFINITE, (i, bad)
+    y = x.copy()
+    y[13:17] = 1e308  # rotor thrusts no other test looks at: finite, however large
+    assert K.check_state(y, x[0], x[1], x[2]) == K.DIV_NONE
+
+
 # --- batches --------------------------------------------------------------------------
 @pytest.mark.parametrize(("pname", "start"), [("paper-sim", 20.0), ("paper-outdoor", 0.0)])
 def test_batch_metrics_equal_compute_metrics(presets, reference_runs, pname, start):
