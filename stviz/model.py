@@ -374,6 +374,14 @@ def _rhs_body(
 
 
 @partial(_njit_numpy_div, inline="llvm", python=False)
+def _with_rotors(x: tuple[float, ...], f1: float, f2: float, f3: float, f4: float) -> tuple[float, ...]:
+    """The rigid body's 13 entries of ``x`` and the four rotor entries ``f1..f4``: a 17-tuple."""
+    return (
+        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12], f1, f2, f3, f4,
+    )  # fmt: skip
+
+
+@partial(_njit_numpy_div, inline="llvm", python=False)
 def _rhs(
     s: tuple[float, ...],
     fc: tuple[float, float, float, float],
@@ -387,23 +395,21 @@ def _rhs(
     d = _rhs_body(s, w, td, pp)
     taum = pp[P_TAUM]
     lag = taum > 0.0
-    return (
-        d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], d[8], d[9], d[10], d[11], d[12],
+    return _with_rotors(
+        d,
         (fc[0] - s[13]) / taum if lag else 0.0,
         (fc[1] - s[14]) / taum if lag else 0.0,
         (fc[2] - s[15]) / taum if lag else 0.0,
         (fc[3] - s[16]) / taum if lag else 0.0,
-    )  # fmt: skip
+    )
 
 
 @partial(_njit_numpy_div, inline="llvm", python=False)
 def _axpy(s: tuple[float, ...], h: float, k: tuple[float, ...]) -> tuple[float, ...]:
     """s + h k for 17-tuples."""
-    x = _axpy_held(s, h, k)
-    return (
-        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
-        s[13] + h * k[13], s[14] + h * k[14], s[15] + h * k[15], s[16] + h * k[16],
-    )  # fmt: skip
+    return _with_rotors(
+        _axpy_held(s, h, k), s[13] + h * k[13], s[14] + h * k[14], s[15] + h * k[15], s[16] + h * k[16]
+    )
 
 
 @partial(_njit_numpy_div, inline="llvm", python=False)
@@ -447,31 +453,27 @@ def _sum1(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
 @partial(_njit_numpy_div, inline="llvm", python=False)
 def _sum2_lag(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
     """a + 2 b for 17-tuples."""
-    x = _sum2(a, b)
-    return (
-        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
-        a[13] + 2.0 * b[13], a[14] + 2.0 * b[14], a[15] + 2.0 * b[15], a[16] + 2.0 * b[16],
-    )  # fmt: skip
+    return _with_rotors(
+        _sum2(a, b), a[13] + 2.0 * b[13], a[14] + 2.0 * b[14], a[15] + 2.0 * b[15], a[16] + 2.0 * b[16]
+    )
 
 
 @partial(_njit_numpy_div, inline="llvm", python=False)
 def _sum1_lag(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
     """a + b for 17-tuples."""
-    x = _sum1(a, b)
-    return (
-        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
-        a[13] + b[13], a[14] + b[14], a[15] + b[15], a[16] + b[16],
-    )  # fmt: skip
+    return _with_rotors(_sum1(a, b), a[13] + b[13], a[14] + b[14], a[15] + b[15], a[16] + b[16])
 
 
 @partial(_njit_numpy_div, inline="llvm", python=False)
 def _rk4_finish(s: tuple[float, ...], h6: float, k: tuple[float, ...]) -> tuple[float, ...]:
     """s + h6 k for 17-tuples (k RK4's weighted sum), then the quaternion renormalised."""
-    x = _rk4_finish_held(s, h6, k)
-    return (
-        x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12],
-        s[13] + h6 * k[13], s[14] + h6 * k[14], s[15] + h6 * k[15], s[16] + h6 * k[16],
-    )  # fmt: skip
+    return _with_rotors(
+        _rk4_finish_held(s, h6, k),
+        s[13] + h6 * k[13],
+        s[14] + h6 * k[14],
+        s[15] + h6 * k[15],
+        s[16] + h6 * k[16],
+    )
 
 
 @partial(_njit_numpy_div, inline="llvm", python=False)
