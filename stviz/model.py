@@ -347,7 +347,8 @@ def _rhs_body(
 
     # The accelerations are written for few operations: u/m scales the body z axis (the third
     # column of R(q) / |q|^2) in one factor, the drag is per unit mass, and w x J w is q r (Izz -
-    # Iyy), ... (four multiplications and a subtraction fewer per axis than J w formed first).
+    # Iyy), ... (two multiplications a stage fewer per axis than J w formed first, the inertia
+    # differences shared by the four stages): 52 vector operations fewer an RK4 step in all.
     a1 = u * inv_m * inv_n2
     a2 = 2.0 * a1
     # air-relative drag: the wind force of DESIGN section 5
