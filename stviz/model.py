@@ -216,7 +216,7 @@ def attitude(
     cp = math.sqrt((1.0 - sp) * (1.0 + sp))
     droll, dpitch, dyaw = _euler_rates_sc(sr, cr, sp, cp, p, q, r)
     tr = sr / (cr if abs(cr) > 1e-6 else math.copysign(1e-6, cr))
-    tp = sp / (cp if cp > 1e-6 else 1e-6)
+    tp = sp / (cp if abs(cp) > 1e-6 else math.copysign(1e-6, cp))  # _euler_rates_sc's, the same division
     return roll, pitch, yaw, droll, dpitch, dyaw, cy, sy, tr, tp, cr * cp
 
 
